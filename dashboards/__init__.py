@@ -1,0 +1,1 @@
+"""Offline HTML dashboards built from stored study results (never trigger a solve)."""

@@ -1,0 +1,1 @@
+"""Subcommands of the ``chatter`` CLI, one module each (discovered by :mod:`studies.cli`)."""

@@ -1,0 +1,1 @@
+"""Gaussian-process surrogates of study outputs, their validation, and adaptive sampling."""
