@@ -1,0 +1,377 @@
+"""From a design and an operating point to modes and the instability index: the public calls.
+
+``modal_analysis`` (issue 2): component free-free modes, the fixed windscreen, the assembly.
+``analyze`` (issue 3): preload, linearisation about steady sliding, complex modes.
+``evaluate`` : the flat, picklable record the sweep runner stores.
+
+Everything is rebuilt from the parameters on each call (no global state, beyond an in-process
+cache of the windscreen's modes, which depend on no parameter): the same inputs give the same
+numbers.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from chatter import InvalidParameter
+from fem import layout as L
+from fem.assembly import Assembly, ContactLine, assemble
+from fem.blade import Blade, blade_section, build_blade
+from fem.cea import ComplexModes, complex_modes_projected, projection_cutoff_hz, verify_unstable
+from fem.frame import free_modes
+from fem.glass import PlateModes, calibrate_thickness_for_fundamental, glass_plate_modes
+from fem.levers import build_lever_tree, build_primary_lever, build_second_lever
+from fem.materials import REFERENCE_MATERIALS
+from fem.operating import OperatingPoint
+from fem.parameters import DESIGN_RANGES_MM, BladeDesign, check_fidelity, preset
+from fem.preload import Preload, preloaded_operators, solve_preload
+from fem.real_modes import RealModes, real_modes
+
+#: Windscreen glass thickness (m): laminated 2.1 + 0.76 + 2.1 mm.
+GLASS_THICKNESS_M = 0.00496
+#: Measured first mode of the fixed windscreen (component_modes.csv) the flat plate is fitted to.
+GLASS_FIRST_MODE_HZ = 219.0
+#: Plate modes kept in the assembly (up to ~1.3 kHz, beyond the projection cutoff).
+GLASS_MODES = 12
+
+
+def windscreen_modes(n_modes: int = GLASS_MODES) -> PlateModes:
+    """The clamped flat windscreen, its stiffness fitted to the measured 219 Hz first mode.
+
+    A flat plate of the real glass thickness is far too soft: a curved screen's membrane
+    action stiffens it. The fit keeps the real thickness (so the real mass) and scales the
+    bending stiffness: the effective modulus is ``E (h_fit / h)^2`` where ``h_fit`` is the
+    flat-plate thickness that would give 219 Hz (model card).
+    """
+    g = REFERENCE_MATERIALS["windscreen"]
+    h_fit = calibrate_thickness_for_fundamental(
+        GLASS_FIRST_MODE_HZ, L.WINDSCREEN_LENGTH_M, L.WINDSCREEN_WIDTH_M,
+        g.youngs_modulus_pa, g.poisson_ratio, g.density_kg_m3,
+    )
+    e_eff = g.youngs_modulus_pa * (h_fit / GLASS_THICKNESS_M) ** 2
+    return glass_plate_modes(
+        L.WINDSCREEN_LENGTH_M, L.WINDSCREEN_WIDTH_M, GLASS_THICKNESS_M, e_eff,
+        g.poisson_ratio, g.density_kg_m3, n_modes=n_modes,
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# parameters
+
+
+DESIGN_KEYS = tuple(DESIGN_RANGES_MM)
+OPERATING_KEYS = (
+    "friction_coefficient", "arm_force_n", "speed_rad_s", "glass", "stroke",
+    "friction_slope_s_m", "transverse_damping", "band_low_hz", "band_high_hz", "penalty_factor",
+)
+ACCEPTED_KEYS = ("design", "fidelity", "verify", *DESIGN_KEYS, *OPERATING_KEYS)
+
+
+def resolve_design(params: Mapping[str, Any]) -> BladeDesign:
+    """A preset (``design``), with any geometry given overriding it; default the baseline."""
+    base = preset(params["design"]) if params.get("design") is not None else preset("baseline")
+    changes = {k: params[k] for k in DESIGN_KEYS if params.get(k) is not None}
+    return base.with_(**changes) if changes else base
+
+
+def split_parameters(params: Mapping[str, Any]) -> tuple[BladeDesign, OperatingPoint, str, bool]:
+    unknown = sorted(set(params) - set(ACCEPTED_KEYS))
+    if unknown:
+        raise InvalidParameter(
+            f"{unknown[0]}: unknown parameter; accepted: {', '.join(ACCEPTED_KEYS)}"
+        )
+    design = resolve_design(params)
+    op = OperatingPoint(**{k: params[k] for k in OPERATING_KEYS if params.get(k) is not None})
+    fidelity = check_fidelity(params.get("fidelity") or "default")
+    return design, op, fidelity, bool(params.get("verify", False))
+
+
+# --------------------------------------------------------------------------------------------
+# the model on the glass
+
+
+@dataclass(frozen=True)
+class WiperModel:
+    """Everything one analysis builds, kept for inspection and for the mode-shape writer."""
+
+    design: BladeDesign
+    operating: OperatingPoint
+    fidelity: str
+    preload: Preload
+    blade: Blade
+    assembly: Assembly
+    screen: PlateModes
+    timings_s: dict[str, float]
+
+
+def build_wiper(
+    design: BladeDesign,
+    operating: OperatingPoint,
+    fidelity: str,
+    *,
+    drive_stiffness_n_m_per_rad: float = L.DRIVE_STIFFNESS_N_M_PER_RAD,
+) -> WiperModel:
+    """Preload the section, linearise, reduce, and assemble the wiper on the glass."""
+    t: dict[str, float] = {}
+    t0 = time.perf_counter()
+    smesh = blade_section(design, fidelity)
+    t["mesh_s"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    pre = solve_preload(
+        smesh,
+        operating.arm_force_n / L.BLADE_LENGTH_M,
+        operating.friction_coefficient,
+        sliding_sign=-operating.stroke,
+        penalty_factor=operating.penalty_factor,
+    )
+    t["preload_s"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    blade = build_blade(smesh, ops=preloaded_operators(smesh, pre))
+    tree = build_lever_tree(fidelity, drive_stiffness_n_m_per_rad=drive_stiffness_n_m_per_rad)
+    screen = windscreen_modes()
+    contact = ContactLine(
+        pre.contact_dofs_z, pre.contact_dofs_y, pre.contact_stiffness_n_m2, pre.contact_force_n_m
+    )
+    asm = assemble(
+        blade, tree, screen, contact,
+        friction_coefficient=operating.friction_coefficient,
+        sliding_sign=-operating.stroke,
+        speed_rad_s=operating.speed_rad_s,
+        friction_slope_s_m=operating.friction_slope_s_m,
+        transverse_damping=operating.transverse_damping,
+    )
+    t["assembly_s"] = time.perf_counter() - t0
+    return WiperModel(design, operating, fidelity, pre, blade, asm, screen, t)
+
+
+def projection_basis(model: WiperModel, *, static_correction: bool = True) -> RealModes:
+    """Real modes of the frictionless symmetric system up to the documented cutoff, corrected.
+
+    Rule (``fem.cea.projection_cutoff_hz``): modes up to ``max(3 f_high, f_high + 500 Hz)``,
+    1.5 kHz for the 0-500 Hz band. The friction terms act on a few DOFs at the lip tip, and
+    their effect on the in-band modes lives partly in high modes the cutoff drops: on the
+    baseline the friction-velocity damping of the 11 Hz mode came out 7 % low. So the basis is
+    enriched, as in modal-acceleration methods, by the static responses ``K_sym^-1 C phi`` and
+    ``K_sym^-1 K_friction phi`` of every in-band mode ``phi``, then made M-orthonormal and
+    diagonalised again (Rayleigh-Ritz: the result is still a set of real modes of ``K_sym``,
+    ``M`` in that enlarged subspace). Checked against the full unsymmetric solve in the tests
+    and the benchmark.
+    """
+    A = model.assembly
+    cutoff = projection_cutoff_hz(model.operating.band_high_hz)
+    modes = modes_up_to(A.K_sym, A.M, cutoff)
+    if not static_correction:
+        return modes
+    from scipy.linalg import eigh
+    from scipy.sparse.linalg import splu
+
+    inband = modes.shapes[:, modes.frequency_hz <= model.operating.band_high_hz]
+    lu = splu(A.K_sym.tocsc())
+    X = lu.solve(np.column_stack([A.C @ inband, A.K_friction @ inband]))
+    Phi = modes.shapes
+    for _ in range(2):  # project out the modes (M-orthogonal complement), twice for rounding
+        X = X - Phi @ (Phi.T @ (A.M @ X))
+    # M-orthonormal basis of the corrections: SVD of the Cholesky-free form X^T M X
+    G = X.T @ (A.M @ X)
+    w, U = eigh(0.5 * (G + G.T))
+    keep = w > 1e-12 * w.max()
+    Q = np.column_stack([Phi, X @ (U[:, keep] / np.sqrt(w[keep]))])
+    Kq = Q.T @ (A.K_sym @ Q)
+    Mq = Q.T @ (A.M @ Q)
+    lam, Y = eigh(0.5 * (Kq + Kq.T), 0.5 * (Mq + Mq.T))
+    shapes = Q @ Y
+    return RealModes(frequency_hz=np.sqrt(np.abs(lam)) / (2 * np.pi), shapes=shapes, n_rigid=0)
+
+
+def modes_up_to(K, M, f_max_hz: float, *, k0: int = 120) -> RealModes:
+    """Every mode of a supported (no rigid-body motion) structure below ``f_max_hz``.
+
+    One shift-invert Lanczos run (scipy ``eigsh``, shift 5 Hz below zero, scaled to the
+    problem) with ``k`` grown by 1.5x until the highest mode found lies above the cutoff.
+    ``fem.real_modes.real_modes`` does the same with more checks but ran about 9x slower here
+    (benchmarks); its residual check is kept for the tests.
+    """
+    from scipy.sparse.linalg import eigsh, splu
+
+    n = K.shape[0]
+    sigma = -(2 * np.pi * 5.0) ** 2
+    Kc, Mc = K.tocsc(), M.tocsc()
+    lu = splu((Kc - sigma * Mc).tocsc())
+    from scipy.sparse.linalg import LinearOperator
+
+    op = LinearOperator((n, n), matvec=lu.solve, dtype=float)
+    k = min(k0, n - 2)
+    v0 = np.ones(n)
+    while True:
+        w, V = eigsh(Kc, k=k, M=Mc, sigma=sigma, OPinv=op, which="LM", v0=v0)
+        order = np.argsort(w)
+        w, V = w[order], V[:, order]
+        f = np.sqrt(np.abs(w)) / (2 * np.pi)
+        if f[-1] >= f_max_hz or k >= n - 2:
+            keep = f <= f_max_hz
+            return RealModes(frequency_hz=f[keep], shapes=V[:, keep], n_rigid=0)
+        k = min(int(1.5 * k) + 10, n - 2)
+
+
+def analyze(parameters: Mapping[str, Any] | None = None, **kwargs: Any) -> dict[str, Any]:
+    """Complex eigenvalue analysis of the wiper sliding on the glass (result as a dict).
+
+    Keys: ``parameters``, ``modes`` (one record per complex mode in the band), the scalars of
+    :func:`evaluate`, and ``verification`` when ``verify`` is true.
+    """
+    params = {**(parameters or {}), **kwargs}
+    design, op, fidelity, verify = split_parameters(params)
+    t_all = time.perf_counter()
+    model = build_wiper(design, op, fidelity)
+    t = dict(model.timings_s)
+    t0 = time.perf_counter()
+    basis = projection_basis(model)
+    t["real_modes_s"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    A = model.assembly
+    cm: ComplexModes = complex_modes_projected(A.M, A.C, A.K, basis, band_hz=op.band_hz,
+                                               return_shapes=False)
+    t["cea_s"] = time.perf_counter() - t0
+    out: dict[str, Any] = {
+        "parameters": {**design.to_dict(), **op.to_dict(), "fidelity": fidelity},
+        "modes": cm.to_records(),
+        **_scalars(model, cm, basis),
+    }
+    if verify:
+        t0 = time.perf_counter()
+        out["verification"] = verify_unstable(A.M, A.C, A.K, cm)
+        t["verify_s"] = time.perf_counter() - t0
+    t["total_s"] = time.perf_counter() - t_all
+    out["timings_s"] = t
+    return out
+
+
+def _scalars(model: WiperModel, cm: ComplexModes, basis: RealModes) -> dict[str, Any]:
+    s = cm.summary()
+    dom = s["dominant_frequency_hz"]
+    return {
+        "instability_index": float(s["instability_index"]),
+        "unstable_count": int(s["unstable_count"]),
+        "dominant_frequency_hz": None if dom is None else float(dom),
+        "max_real_root": None if s.get("max_real_root") is None else float(s["max_real_root"]),
+        "attack_angle_deg": float(model.preload.attack_angle_deg),
+        "contact_force_n": float(model.preload.contact_force_n_m.sum() * L.BLADE_LENGTH_M),
+        "self_contact_force_n": float(model.preload.self_contact_force_n_m * L.BLADE_LENGTH_M),
+        "converged": bool(model.preload.converged),
+        "n_projection_modes": int(len(basis.frequency_hz)),
+        "dofs": int(model.assembly.n_dofs),
+    }
+
+
+def evaluate(parameters: Mapping[str, Any] | None = None, **kwargs: Any) -> dict[str, Any]:
+    """The sweep runner's call: parameters in, one flat JSON-ready record out.
+
+    Accepts a mapping or keywords (names in ``ACCEPTED_KEYS``); names not given take the
+    defaults (baseline blade, calibrated wet operating point, default fidelity). Pure and
+    deterministic; an unknown name or a value out of range raises ``InvalidParameter``.
+    """
+    res = analyze(parameters, **kwargs)
+    rec = {k: v for k, v in res.items() if k not in ("parameters", "modes", "timings_s",
+                                                     "verification")}
+    least = max(res["modes"], key=lambda m: m["real_part"]) if res["modes"] else None
+    rec["least_stable_frequency_hz"] = None if least is None else least["frequency_hz"]
+    for k, v in res["timings_s"].items():
+        rec[f"time_{k}"] = float(v)
+    return rec
+
+
+evaluate.parameter_ranges = {  # type: ignore[attr-defined]
+    **{k: v for k, v in DESIGN_RANGES_MM.items()},
+    "friction_coefficient": (0.0, 3.0),
+    "arm_force_n": (0.5, 60.0),
+    "speed_rad_s": (0.1, 10.0),
+}
+
+
+# --------------------------------------------------------------------------------------------
+# modal analysis (issue 2)
+
+
+#: Below this a free-free mode is rigid-body motion (the blade's first elastic mode is ~11 Hz;
+#: rounding puts its six rigid modes at |f| < 0.05 Hz given the steel/rubber contrast).
+RIGID_BODY_HZ = 1.0
+
+
+def free_free_modes(K, M, n_modes: int) -> RealModes:
+    """Lowest modes of a free structure by shift-invert below zero (rigid modes counted).
+
+    ``fem.real_modes.real_modes`` checks residuals at 1e-6, which the free blade's rigid modes
+    (steel/rubber stiffness contrast 3e4) cannot meet; the elastic modes here have relative
+    residuals below 2e-5 (checked in test_fem_modal).
+    """
+    from scipy.sparse.linalg import eigsh
+
+    w, V = eigsh(K.tocsc(), k=n_modes, M=M.tocsc(), sigma=-(2 * np.pi * 2.0) ** 2, which="LM",
+                 v0=np.ones(K.shape[0]))
+    order = np.argsort(w)
+    f = np.sign(w[order]) * np.sqrt(np.abs(w[order])) / (2 * np.pi)
+    n_rigid = int(np.sum(np.abs(f) < RIGID_BODY_HZ))
+    return RealModes(frequency_hz=np.abs(f), shapes=V[:, order], n_rigid=n_rigid)
+
+
+def _elastic(freqs: np.ndarray, n_rigid: int) -> list[float]:
+    return [float(f) for f in np.sort(freqs)[n_rigid:]]
+
+
+def modal_analysis(
+    design: BladeDesign | str | None = None,
+    fidelity: str = "default",
+    *,
+    n_component_modes: int = 6,
+    assembly_band_hz: float = 500.0,
+) -> dict[str, Any]:
+    """Free-free component modes, fixed windscreen modes and the assembly modes on the glass.
+
+    The assembly is the wiper pressed on the glass at the default arm force, frictionless
+    (``mu = 0``): the symmetric system whose modes the complex analysis projects on.
+    """
+    if design is None or isinstance(design, str):
+        design = preset(design or "baseline")
+    check_fidelity(fidelity)
+    t: dict[str, float] = {}
+    t0 = time.perf_counter()
+    smesh = blade_section(design, fidelity)
+    free_blade = build_blade(smesh)
+    rm = free_free_modes(free_blade.K, free_blade.M, 6 + 3 * n_component_modes)
+    t["rubber_blade_s"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    b, _ = build_primary_lever(fidelity)
+    prim = free_modes(b.build(), n_component_modes)
+    b, _ = build_second_lever(1, fidelity)
+    lev = free_modes(b.build(), n_component_modes)
+    screen = windscreen_modes()
+    t["components_s"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    model = build_wiper(
+        design, OperatingPoint(friction_coefficient=0.0, friction_slope_s_m=0.0), fidelity
+    )
+    am = real_modes(model.assembly.K_sym, model.assembly.M, f_max_hz=assembly_band_hz)
+    t["assembly_s"] = time.perf_counter() - t0
+    t["total_s"] = sum(t.values())
+    return {
+        "parameters": design.to_dict(),
+        "fidelity": fidelity,
+        "dofs": int(model.assembly.n_dofs),
+        "components": {
+            "rubber_blade": _elastic(rm.frequency_hz, rm.n_rigid)[:n_component_modes],
+            "primary_lever": [float(f) for f in prim.frequency_hz],
+            "levers": [float(f) for f in lev.frequency_hz],
+            "windscreen": [float(f) for f in screen.frequency_hz[:n_component_modes]],
+        },
+        "assembly_hz": _elastic(am.frequency_hz, am.n_rigid),
+        "attack_angle_deg": float(model.preload.attack_angle_deg),
+        "timings_s": t,
+        "_model": model,
+        "_assembly_modes": am,
+        "_blade_modes": (free_blade, rm),
+    }

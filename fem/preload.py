@@ -1,0 +1,360 @@
+"""Static preload of the blade section on the glass: large rotation, contact, friction.
+
+Why a nonlinear solve: under the arm force and the friction the lip bends over about the neck
+by tens of degrees (the reference found an attack angle of about 16 degrees), and the shoulder
+(or its edge) can touch the head: the state about which the sliding system is linearised is
+far from the unloaded one, and its initial stress changes the stiffness.
+
+Model (plane strain, per unit length of blade, uniform along the blade)
+    * compressible neo-Hookean solid, ``W = mu/2 (I1 - 3) - mu ln J + lambda/2 (ln J)^2``,
+      total Lagrangian, on the same quadratic section mesh and basis as the dynamics
+      (``fem.section``), rubber and vertebra steel with their own Lamé constants;
+    * the vertebrae (every DOF of the steel elements) are moved down rigidly by ``d`` and held
+      laterally: the levers' claws hold them; ``d`` is found so that the total contact force
+      equals the arm force per unit length of blade (secant iteration on ``d``);
+    * contact of the lip's tip nodes with the flat glass ``z = 0`` by a node-wise penalty
+      ``k_n = PENALTY_FACTOR * E_rubber * (tributary length)`` (N/m per metre of blade):
+      normal force ``N = k_n max(0, -z)``;
+    * sliding friction ``mu N`` on each contact node in the sliding direction ``s`` (+1 or -1
+      along ``y``, the stroke direction; the lip leans the other way on the return stroke);
+      it is a follower of ``N`` and its derivative makes the tangent unsymmetric;
+    * neck-shoulder self contact: each shoulder-top node and the head-bottom node above it
+      (same logical grid column) are kept apart by the same penalty (node-to-node; the gap
+      is the neck height minus the edge; documented limitation: no sliding update of pairs).
+
+The output state (:class:`Preload`) carries the deformation gradient at every quadrature
+point, the tangent modulus ``dP/dF`` there (the initial-stress term is part of it in the
+total-Lagrangian form), and the contact stiffness at every tip node: what the linearisation
+needs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.linalg import spsolve
+
+from chatter import ConvergenceError, InvalidParameter
+from fem.materials import RUBBER, VERTEBRA_STEEL
+from fem.section import _gradients, _scatter, assemble_section, section_basis
+from fem.section_mesh import STEEL, SectionMesh
+
+#: Contact penalty: pressure per unit penetration is ``PENALTY_FACTOR * E_rubber /
+#: PENALTY_LENGTH_M`` (ten times the stiffness of a rubber layer as thick as the lip tip is
+#: wide, ABAQUS's rule of thumb), times each contact point's tributary length. It is
+#: mesh-independent, so fidelities share it. Results are insensitive to it over a decade
+#: (test_fem_preload and the CEA penalty test, factor 3 to 30).
+PENALTY_FACTOR = 10.0
+PENALTY_LENGTH_M = 0.3e-3
+
+
+@dataclass(frozen=True)
+class Preload:
+    """The preloaded state of the section and what the linearisation about it needs."""
+
+    u: np.ndarray  # (n_dofs,) displacement (m), axial components zero
+    tangent: np.ndarray  # (ne, nq, 9, 9) dP/dF at every quadrature point
+    contact_dofs_z: np.ndarray  # vertical DOFs of the tip nodes in contact
+    contact_dofs_y: np.ndarray  # their lateral DOFs
+    contact_stiffness_n_m2: np.ndarray  # penalty of each contact node (N/m per metre)
+    contact_force_n_m: np.ndarray  # normal force of each contact node (N/m)
+    self_contact_force_n_m: float
+    vertebra_drop_m: float
+    attack_angle_deg: float
+    line_load_n_m: float
+    converged: bool
+    newton_iterations: int
+
+    @property
+    def contact_width_mm(self) -> float:
+        return float(self.contact_dofs_z.size)
+
+
+def neo_hookean(F: np.ndarray, lam: np.ndarray, mu: np.ndarray):
+    """First Piola stress ``P`` (..., 3, 3) and tangent ``dP/dF`` (..., 9, 9) of neo-Hooke."""
+    Finv = np.linalg.inv(F)
+    J = np.linalg.det(F)
+    if np.any(J <= 0):
+        raise ConvergenceError("preload: an element inverted (J <= 0); reduce the load step")
+    lnJ = np.log(J)
+    FinvT = np.swapaxes(Finv, -1, -2)
+    lam_ = lam[..., None, None]
+    mu_ = mu[..., None, None]
+    P = mu_ * (F - FinvT) + lam_ * lnJ[..., None, None] * FinvT
+    d = np.eye(3)
+    shape = F.shape[:-2]
+    A = (
+        mu_[..., None, None] * np.einsum("ik,JL->iJkL", d, d)[(None,) * len(shape)]
+        + ((mu - lam * lnJ)[..., None, None, None, None])
+        * np.einsum("...Jk,...Li->...iJkL", Finv, Finv)
+        + lam[..., None, None, None, None] * np.einsum("...Ji,...Lk->...iJkL", Finv, Finv)
+    )
+    return P, A.reshape(*shape, 9, 9)
+
+
+class _SectionSolid:
+    """Internal force and tangent of the section in plane strain (vectorised kernels)."""
+
+    def __init__(self, smesh: SectionMesh):
+        self.basis = section_basis(smesh)
+        self.B0, _ = _gradients(self.basis)  # (ne, nq, nloc, 9)
+        steel = smesh.material == STEEL
+        lr, mr = RUBBER.lame
+        ls, ms = VERTEBRA_STEEL.lame
+        ne, nq = self.basis.dx.shape
+        self.lam = np.broadcast_to(np.where(steel, ls, lr)[:, None], (ne, nq)).copy()
+        self.mu = np.broadcast_to(np.where(steel, ms, mr)[:, None], (ne, nq)).copy()
+        self.dofs = self.basis.element_dofs  # (nloc, ne)
+
+    def state(self, u: np.ndarray):
+        ue = u[self.dofs].T  # (ne, nloc)
+        H = np.einsum("eqai,ea->eqi", self.B0, ue).reshape(*self.B0.shape[:2], 3, 3)
+        F = np.eye(3) + H
+        P, A = neo_hookean(F, self.lam, self.mu)
+        dx = self.basis.dx
+        fe = np.einsum("eqai,eqi,eq->ea", self.B0, P.reshape(*P.shape[:2], 9), dx)
+        f = np.zeros(self.basis.N)
+        np.add.at(f, self.dofs.T, fe)
+        AB = np.einsum("eqij,eqbj->eqib", A * dx[..., None, None], self.B0, optimize=True)
+        Ke = np.einsum("eqai,eqib->eab", self.B0, AB, optimize=True)
+        return f, _scatter(self.basis, Ke), A, F
+
+
+def _attack_angle_deg(smesh: SectionMesh, u: np.ndarray, basis) -> float:
+    """Angle of the lip axis (root middle to tip middle) from the vertical, degrees.
+
+    Signed like ``y``: positive when the tip trails towards +y. The reference's attack angle
+    is the same quantity (blade-holder plane against the glass normal).
+    """
+    nd = basis.nodal_dofs
+    p = smesh.mesh.p
+    nodes = np.array(smesh.lip_axis_nodes)
+    y = p[0, nodes] + u[nd[1, nodes]]
+    z = p[1, nodes] + u[nd[2, nodes]]
+    yr, zr = y[:2].mean(), z[:2].mean()
+    yt, zt = y[2:].mean(), z[2:].mean()
+    return float(np.degrees(np.arctan2(yt - yr, zr - zt)))
+
+
+def solve_preload(
+    smesh: SectionMesh,
+    line_load_n_m: float,
+    friction_coefficient: float,
+    *,
+    sliding_sign: int = 1,
+    penalty_factor: float = PENALTY_FACTOR,
+    n_load_steps: int = 4,
+    tol: float = 1e-7,
+    max_newton: int = 40,
+) -> Preload:
+    """Press the section onto the glass with ``line_load_n_m`` (N per m of blade) and slide it.
+
+    Force control: the vertebrae's vertical DOFs are tied to one unknown drop ``d`` on which
+    the line load acts, so one Newton system carries the section and the load. The load and
+    the friction are ramped in ``n_load_steps`` steps; each Newton step is damped by
+    backtracking (halving) until no element inverts and the residual decreases.
+    """
+    if not line_load_n_m > 0:
+        raise InvalidParameter(f"arm_force_n: must be > 0, got line load {line_load_n_m:g} N/m")
+    if friction_coefficient < 0:
+        raise InvalidParameter(f"friction_coefficient: must be >= 0, got {friction_coefficient:g}")
+    if sliding_sign not in (1, -1):
+        raise InvalidParameter(f"sliding_sign: accepted values are +1 and -1, got {sliding_sign}")
+    solid = _SectionSolid(smesh)
+    basis = solid.basis
+    n = basis.N
+    nd = basis.nodal_dofs
+    p = smesh.mesh.p
+    steel_dofs = np.unique(basis.element_dofs[:, smesh.material == STEEL])
+    steel_z = steel_dofs[steel_dofs % 3 == 2]
+    steel_y = steel_dofs[steel_dofs % 3 == 1]
+    fixed = np.unique(np.concatenate([np.arange(0, n, 3), steel_y, steel_z]))
+    free = np.setdiff1d(np.arange(n), fixed)
+    # u = T [u_free; d]: free DOFs as they are, the vertebrae's vertical DOFs = -d
+    nf = len(free)
+    rows = np.concatenate([free, steel_z])
+    cols = np.concatenate([np.arange(nf), np.full(len(steel_z), nf)])
+    vals = np.concatenate([np.ones(nf), -np.ones(len(steel_z))])
+    T = sp.csr_matrix((vals, (rows, cols)), shape=(n, nf + 1))
+
+    ty, tz, z0, trib = contact_points(smesh, basis)
+    k_node = penalty_factor * RUBBER.youngs_modulus_pa / PENALTY_LENGTH_M * trib
+    st, hb = smesh.shoulder_top_nodes, smesh.head_bottom_nodes
+    gap0 = p[1, hb] - p[1, st]
+    k_self = penalty_factor * RUBBER.youngs_modulus_pa / PENALTY_LENGTH_M * _spacing(p[0, st])
+    sz, hz = nd[2, st], nd[2, hb]
+
+    def gaps(u: np.ndarray) -> np.ndarray:
+        return np.concatenate([z0 + u[tz], gap0 + u[hz] - u[sz]])
+
+    def residual(u: np.ndarray, mu_f: float, load: float):
+        f_int, K, A, _ = solid.state(u)
+        r = f_int.copy()
+        pen, dpen = _smooth_penetration(z0 + u[tz])
+        N = k_node * pen
+        r[tz] -= N
+        r[ty] -= sliding_sign * mu_f * N
+        ka = k_node * dpen
+        Kc = sp.coo_matrix(
+            (np.concatenate([ka, sliding_sign * mu_f * ka]),
+             (np.concatenate([tz, ty]), np.concatenate([tz, tz]))),
+            shape=(n, n),
+        )
+        g = gap0 + u[hz] - u[sz]
+        gpen, dgpen = _smooth_penetration(g)
+        Ns = k_self * gpen
+        r[sz] += Ns
+        r[hz] -= Ns
+        c = dgpen > 0
+        kc = (k_self * dgpen)[c]
+        Ks = sp.coo_matrix(
+            (np.concatenate([kc, kc, -kc, -kc]),
+             (np.concatenate([sz[c], hz[c], sz[c], hz[c]]),
+              np.concatenate([sz[c], hz[c], hz[c], sz[c]]))),
+            shape=(n, n),
+        )
+        R = T.T @ r
+        R[nf] -= load
+        Kr = (T.T @ (K + Kc + Ks) @ T).tocsc()
+        return R, Kr, A, N, float(Ns.sum())
+
+    # start in contact: the rigid drop that the penalty alone would give under the first step
+    u = np.zeros(n)
+    u[steel_z] = -line_load_n_m / n_load_steps / k_node.sum()
+    u[free] = 0.0
+    u[tz] = u[steel_z][0]
+    total = 0
+    lam_done, dlam = 0.0, 1.0 / n_load_steps
+    R, Kr, A, N, Ns = residual(u, 0.0, 0.0)
+    converged = True
+    while lam_done < 1.0 - 1e-12:
+        lam = min(1.0, lam_done + dlam)
+        load = line_load_n_m * lam
+        mu_f = friction_coefficient * lam
+        ok, state, its = _newton(
+            residual, T, u, mu_f, load, tol * line_load_n_m, max_newton, gaps
+        )
+        total += its
+        if ok:
+            u, (R, Kr, A, N, Ns) = state
+            lam_done = lam
+            dlam = min(2 * dlam, 1.0 - lam_done) if its < 8 else dlam
+        else:
+            dlam /= 2
+            if dlam < 1.0 / 512:
+                converged = False
+                break
+    return Preload(
+        u=u,
+        tangent=A,
+        contact_dofs_z=tz[N > 1e-3 * N.max()],
+        contact_dofs_y=ty[N > 1e-3 * N.max()],
+        contact_stiffness_n_m2=k_node[N > 1e-3 * N.max()],
+        contact_force_n_m=N[N > 1e-3 * N.max()],
+        self_contact_force_n_m=Ns,
+        vertebra_drop_m=float(-u[steel_z][0]),
+        attack_angle_deg=_attack_angle_deg(smesh, u, basis),
+        line_load_n_m=float(line_load_n_m),
+        converged=bool(converged),
+        newton_iterations=total,
+    )
+
+
+#: Width (m) of the smoothing of the contact law: penetration ``eps * softplus(-g / eps)``.
+#: A gap-smoothing far below the contact penetration (~0.1 mm here) keeps Newton's method
+#: quadratic when contact points open and close, without changing the contact forces.
+CONTACT_SMOOTHING_M = 2e-7
+
+
+def _smooth_penetration(g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Smoothed ``max(0, -g)`` and its derivative with respect to ``-g``."""
+    x = -g / CONTACT_SMOOTHING_M
+    pen = CONTACT_SMOOTHING_M * np.logaddexp(0.0, x)
+    dpen = 0.5 * (1.0 + np.tanh(0.5 * x))
+    return pen, dpen
+
+
+#: Largest penetration (m) a Newton step may push an open contact point into.
+MAX_NEW_PENETRATION_M = 2e-6
+
+
+def _contact_step_limit(g0: np.ndarray, g1: np.ndarray) -> float:
+    """Step fraction that lets no open contact point penetrate more than the limit.
+
+    Newton's step ignores contact points that are open now; on a rolling lip it would push
+    them deep into the glass and the next residual would explode. Limiting the step brings
+    them into contact gradually (an active-set continuation).
+    """
+    closing = (g0 > 0) & (g1 < -MAX_NEW_PENETRATION_M)
+    if not closing.any():
+        return 1.0
+    frac = (g0[closing] + MAX_NEW_PENETRATION_M) / (g0[closing] - g1[closing])
+    return float(max(np.min(frac), 1e-3))
+
+
+def _newton(residual, T, u0, mu_f, load, tol, max_newton, gaps):
+    """Damped Newton from ``u0``: (converged, ((u, residual outputs)), iterations)."""
+    u = u0
+    try:
+        out = residual(u, mu_f, load)
+    except ConvergenceError:
+        return False, None, 0
+    for it in range(1, max_newton + 1):
+        R, Kr = out[0], out[1]
+        rn0 = np.linalg.norm(R)
+        if rn0 <= tol:
+            return True, (u, out), it
+        dz = spsolve(Kr, -R)
+        alpha = _contact_step_limit(gaps(u), gaps(u + T @ dz))
+        while True:
+            trial = u + alpha * (T @ dz)
+            try:
+                out1 = residual(trial, mu_f, load)
+            except ConvergenceError:
+                out1 = None
+            if out1 is not None and np.linalg.norm(out1[0]) < rn0:
+                break
+            alpha /= 2
+            if alpha < 1e-3:
+                return False, None, it
+        u, out = trial, out1
+    return np.linalg.norm(out[0]) <= tol, (u, out), max_newton
+
+
+def contact_points(smesh: SectionMesh, basis) -> tuple[np.ndarray, ...]:
+    """Lateral DOFs, vertical DOFs, heights (m) and Simpson weights (m) of the contact points."""
+    mesh = smesh.mesh
+    tip = set(int(i) for i in smesh.tip_nodes)
+    facets = mesh.boundary_facets()
+    on_tip = [f for f in facets if all(int(v) in tip for v in mesh.facets[:, f])]
+    weight: dict[int, float] = {}
+    ydof: dict[int, int] = {}
+    for f in on_tip:
+        a, b = mesh.facets[:, f]
+        h = float(np.linalg.norm(mesh.p[:, a] - mesh.p[:, b]))
+        zdofs = [basis.nodal_dofs[2, a], basis.facet_dofs[2, f], basis.nodal_dofs[2, b]]
+        ydofs = [basis.nodal_dofs[1, a], basis.facet_dofs[1, f], basis.nodal_dofs[1, b]]
+        for dz, dy, w in zip(zdofs, ydofs, (h / 6, 4 * h / 6, h / 6), strict=True):
+            weight[int(dz)] = weight.get(int(dz), 0.0) + w
+            ydof[int(dz)] = int(dy)
+    tz = np.array(sorted(weight))
+    ty = np.array([ydof[d] for d in tz])
+    z0 = basis.doflocs[1, tz]
+    return ty, tz, z0, np.array([weight[d] for d in tz])
+
+
+def _spacing(y: np.ndarray) -> np.ndarray:
+    """Tributary width of nodes on one line, from their lateral positions."""
+    order = np.argsort(y)
+    seg = np.diff(y[order])
+    t = np.zeros(len(y))
+    t[order[:-1]] += seg / 2
+    t[order[1:]] += seg / 2
+    return np.maximum(t, 1e-5)
+
+
+def preloaded_operators(smesh: SectionMesh, preload: Preload):
+    """Section operators of the extruded model linearised about the preloaded state."""
+    return assemble_section(smesh, tangent=preload.tangent)

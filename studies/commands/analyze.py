@@ -1,0 +1,100 @@
+"""``chatter analyze``: complex eigenvalue analysis of one design at one operating point.
+
+With ``--mu-sweep LO:HI:N`` the analysis is repeated over the friction coefficient and the
+eigenvalue loci (frequency and real part of each mode against mu) are printed as JSON and
+written as CSV (``--csv``): the mode-coupling picture.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from chatter import InvalidParameter
+from studies.commands._fem_args import add_design_arguments, design_parameters, number, print_json
+
+NAME = "analyze"
+HELP = "complex modes and instability index of a design sliding on the glass"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    add_design_arguments(parser)
+    g = parser.add_argument_group("operating point")
+    g.add_argument("--friction-coefficient", type=number("friction_coefficient"), default=None,
+                   metavar="MU", help="0 to 3 (default by glass: wet 0.9, dry 1.2)")
+    g.add_argument("--arm-force-n", type=number("arm_force_n"), default=None, metavar="F",
+                   help="0.5 to 60 N (default 10)")
+    g.add_argument("--speed-rad-s", type=number("speed_rad_s"), default=None, metavar="W",
+                   help="arm angular speed, 0.1 to 10 rad/s (default 1.8)")
+    g.add_argument("--glass", default=None, help="dry or wet (default wet)")
+    g.add_argument("--stroke", type=int, default=None, choices=(1, -1),
+                   help="+1 forward stroke, -1 return stroke (the lip leans the other way)")
+    g.add_argument("--friction-slope-s-m", type=number("friction_slope_s_m"), default=None,
+                   help="d mu / d V in s/m, -5 to 5 (default by glass: wet -0.2, dry 0)")
+    g.add_argument("--band-high-hz", type=number("band_high_hz"), default=None,
+                   help="upper end of the frequency band, Hz (default 500)")
+    g.add_argument("--penalty-factor", type=number("penalty_factor"), default=None,
+                   help="contact penalty factor, 0.1 to 1000 (default 10)")
+    parser.add_argument("--verify", action="store_true",
+                        help="check each unstable root with a full unsymmetric solve")
+    parser.add_argument("--mu-sweep", default=None, metavar="LO:HI:N",
+                        help="eigenvalue loci over N friction coefficients from LO to HI")
+    parser.add_argument("--csv", default=None, metavar="FILE", help="loci CSV (with --mu-sweep)")
+
+
+def _parameters(args: argparse.Namespace) -> dict:
+    p = design_parameters(args)
+    for k in ("friction_coefficient", "arm_force_n", "speed_rad_s", "glass", "stroke",
+              "friction_slope_s_m", "band_high_hz", "penalty_factor"):
+        if getattr(args, k) is not None:
+            p[k] = getattr(args, k)
+    p["verify"] = args.verify
+    return p
+
+
+def parse_sweep(text: str) -> list[float]:
+    parts = text.split(":")
+    try:
+        lo, hi, n = float(parts[0]), float(parts[1]), int(parts[2])
+        if len(parts) != 3:
+            raise ValueError
+    except (ValueError, IndexError):
+        raise InvalidParameter(f"mu_sweep: expected LO:HI:N, e.g. 0:2:41, got {text!r}") from None
+    if not (0 <= lo < hi <= 3) or not (2 <= n <= 401):
+        raise InvalidParameter(
+            f"mu_sweep: need 0 <= LO < HI <= 3 and 2 <= N <= 401, got {text!r}"
+        )
+    return [lo + (hi - lo) * i / (n - 1) for i in range(n)]
+
+
+def run(args: argparse.Namespace) -> int:
+    from fem.pipeline import analyze, split_parameters
+
+    p = _parameters(args)
+    split_parameters(p)  # validate everything before any work
+    if args.mu_sweep:
+        from fem.loci import eigenvalue_loci, write_loci_csv
+
+        mus = parse_sweep(args.mu_sweep)
+        loci = eigenvalue_loci(p, mus)
+        if args.csv:
+            write_loci_csv(loci, args.csv)
+        print_json(loci)
+        return 0
+    res = analyze(p)
+    if args.json:
+        print_json(res)
+        return 0
+    print(f"instability index {res['instability_index']:+.3f} 1/s, "
+          f"{res['unstable_count']} unstable, dominant {res['dominant_frequency_hz']} Hz, "
+          f"attack angle {res['attack_angle_deg']:.1f} deg, contact force "
+          f"{res['contact_force_n']:.2f} N, converged {res['converged']}")
+    for m in res["modes"]:
+        flag = "UNSTABLE" if m["unstable"] else ""
+        print(f"  {m['frequency_hz']:9.2f} Hz  Re {m['real_part']:+10.3f} 1/s  "
+              f"zeta {m['damping_ratio']:+.4f}  {m['noise_class']:9s} {flag}")
+    for v in res.get("verification", []):
+        print(f"  verify {v['frequency_hz_projected']:.3f} Hz: "
+              f"full {v['frequency_hz_full']:.3f} Hz, "
+              f"Re {v['real_part_projected']:+.3f} vs {v['real_part_full']:+.3f}", file=sys.stdout)
+    return 0

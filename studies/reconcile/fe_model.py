@@ -1,0 +1,168 @@
+"""Any per-point evaluator (the FE pipeline ``fem.evaluate``) as a reconciliation model.
+
+Why an adapter: the workflow speaks tables (:class:`studies.reconcile.model.ForwardModel`),
+the FE pipeline speaks one design point at a time (``evaluate(parameters) -> record``). The
+adapter builds each row's parameter mapping, evaluates each distinct point once (through
+an injected ``map``, so serial, joblib and dask share one path) and reads the record.
+
+The FE effect library is not wired yet: pass ``effects`` (name -> EffectSpec); their
+strengths reach the evaluator as ``parameters["effects"] = {name: strength}`` and only
+when non-zero, so strength 0 is the base model exactly.
+"""
+
+from __future__ import annotations
+
+import importlib
+import math
+from collections.abc import Callable, Iterable, Mapping
+
+import numpy as np
+import pandas as pd
+
+from chatter import InvalidParameter
+from studies.reconcile.model import EffectSpec, ForwardModel, check_effects, check_params
+
+__all__ = ["EvaluatorModel", "resolve_model"]
+
+Record = Mapping[str, object]
+
+
+def _unstable_from_record(record: Record) -> tuple[float, ...]:
+    if record.get("unstable_frequencies_hz") is not None:
+        return tuple(float(f) for f in record["unstable_frequencies_hz"])
+    modes = record.get("modes")
+    if isinstance(modes, Iterable) and not isinstance(modes, str | bytes):
+        out = []
+        for m in modes:
+            if isinstance(m, Mapping) and m.get("unstable"):
+                out.append(float(m.get("frequency_hz", math.nan)))
+        return tuple(out)
+    return ()
+
+
+class EvaluatorModel:
+    """A :class:`ForwardModel` over ``evaluate(parameters: Mapping) -> record``.
+
+    ``calibration_parameters`` default: the friction coefficient on dry and on wet glass
+    (used on rows whose ``friction_coefficient`` is unknown). ``fixed`` is merged into every
+    call (e.g. ``{"fidelity": "coarse"}``); ``default_arm_force_n`` fills unknown arm forces.
+    Modal-test rows return ``component_modes(component, mode, params)`` when given, else NaN
+    (the workflow then ignores them).
+    """
+
+    instability_scale_per_s = 5.0
+
+    def __init__(
+        self,
+        evaluate: Callable[[Mapping], Record],
+        effects: Mapping[str, EffectSpec] | None = None,
+        calibration_parameters: Mapping[str, tuple[float, float, float]] | None = None,
+        fixed: Mapping[str, object] | None = None,
+        default_arm_force_n: float = 10.0,
+        component_modes: Callable[[str, int, Mapping[str, float]], float] | None = None,
+        map: Callable = map,  # noqa: A002 - the builtin is the serial default
+        name: str = "evaluator",
+    ) -> None:
+        if not (math.isfinite(default_arm_force_n) and default_arm_force_n > 0):
+            raise InvalidParameter(
+                f"default_arm_force_n: expected a finite value > 0, got {default_arm_force_n}"
+            )
+        self.evaluate = evaluate
+        self.effects = dict(effects or {})
+        self.calibration_parameters = dict(
+            calibration_parameters
+            or {"friction_dry": (0.3, 1.5, 0.9), "friction_wet": (0.05, 1.0, 0.45)}
+        )
+        self.fixed = dict(fixed or {})
+        self.default_arm_force_n = float(default_arm_force_n)
+        self.component_modes = component_modes
+        self.map = map
+        self.name = name
+
+    def _point(self, row: Mapping, params: Mapping[str, float],
+               strengths: Mapping[str, float]) -> dict:
+        glass = str(row.get("glass") or "dry")
+        mu = row.get("friction_coefficient")
+        if mu is None or not np.isfinite(mu):
+            mu = params.get(f"friction_{glass}", params.get("friction_dry", 0.9))
+        force = row.get("arm_force_n")
+        if force is None or not np.isfinite(force):
+            force = self.default_arm_force_n
+        point = {
+            "neck_width_mm": float(row.get("neck_width_mm", 1.0)),
+            "neck_height_mm": float(row.get("neck_height_mm", 1.0)),
+            "shoulder_edge_mm": float(row.get("shoulder_edge_mm", 0.0)),
+            "friction_coefficient": float(mu),
+            "arm_force_n": float(force),
+            "speed_rad_s": float(row.get("speed_rad_s", 2.0)),
+            "glass": glass,
+            **self.fixed,
+        }
+        if strengths:
+            point["effects"] = dict(sorted(strengths.items()))
+        return point
+
+    def predict(
+        self,
+        conditions: pd.DataFrame,
+        params: Mapping[str, float],
+        effects: Mapping[str, float],
+    ) -> pd.DataFrame:
+        """One evaluator call per distinct operating point; columns as in the protocol."""
+        params = check_params(self, params)
+        strengths = check_effects(self, effects)
+        n = len(conditions)
+        kind = (conditions["kind"].astype(str).to_numpy() if "kind" in conditions.columns
+                else np.full(n, "operating"))
+        records = conditions.to_dict("records")
+        points, keys, index = [], [], {}
+        for i, row in enumerate(records):
+            if kind[i] == "modal_test":
+                keys.append(None)
+                continue
+            point = self._point(row, params, strengths)
+            key = repr(sorted(point.items()))
+            if key not in index:
+                index[key] = len(points)
+                points.append(point)
+            keys.append(index[key])
+        results = list(self.map(self.evaluate, points))
+        out = {
+            "dominant_frequency_hz": np.full(n, np.nan),
+            "instability_index": np.full(n, np.nan),
+            "unstable_frequencies_hz": [()] * n,
+            "frequency_hz": np.full(n, np.nan),
+        }
+        for i, k in enumerate(keys):
+            if k is None:
+                if self.component_modes is not None:
+                    out["frequency_hz"][i] = self.component_modes(
+                        str(records[i].get("component")), int(records[i].get("mode")), params)
+                continue
+            rec = results[k]
+            f = rec.get("dominant_frequency_hz")
+            out["dominant_frequency_hz"][i] = np.nan if f is None else float(f)
+            out["instability_index"][i] = float(rec.get("instability_index", np.nan))
+            out["unstable_frequencies_hz"][i] = _unstable_from_record(rec)
+        return pd.DataFrame(out, index=conditions.index)
+
+
+def resolve_model(spec: str) -> ForwardModel:
+    """A model from its CLI name: ``toy`` (the analytic toy wiper) or ``module:function``
+    (an evaluator such as ``fem:evaluate``, imported only now, wrapped in
+    :class:`EvaluatorModel`)."""
+    if spec == "toy":
+        from studies.reconcile.toy import ToyWiperModel
+
+        return ToyWiperModel()
+    module, _, attr = spec.partition(":")
+    if not module or not attr:
+        raise InvalidParameter(f"model: expected 'toy' or 'module:function', got {spec!r}")
+    try:
+        evaluate = getattr(importlib.import_module(module), attr)
+    except (ImportError, AttributeError) as exc:
+        raise InvalidParameter(
+            f"model {spec!r}: cannot be imported ({type(exc).__name__}: {exc}); "
+            "try --model toy"
+        ) from exc
+    return EvaluatorModel(evaluate, fixed={"fidelity": "coarse"}, name=spec)

@@ -1,0 +1,163 @@
+"""The reconciliation report: JSON (for machines), markdown and a static HTML page (for people).
+
+All three are rendered from the one result dict of :func:`studies.reconcile.reconcile` and
+written atomically (:mod:`chatter.atomic`), so a crash never leaves half a report.
+"""
+
+from __future__ import annotations
+
+import html
+import json
+import math
+from pathlib import Path
+
+from chatter.atomic import atomic_write_text
+
+__all__ = ["render_markdown", "to_json", "write_report"]
+
+_GAP_ROWS = (
+    ("rmse_hz", "frequency RMSE (Hz)"),
+    ("chi2_per_n", "chi2 / N (frequencies)"),
+    ("stability_agreement", "chatter / no-chatter agreement"),
+    ("heldout_rmse_hz", "held-out frequency RMSE (Hz)"),
+    ("heldout_chi2_per_n", "held-out chi2 / N"),
+    ("gof_p_value", "goodness-of-fit p"),
+)
+
+
+def _clean(obj):
+    """JSON-safe copy: NaN/inf -> None, numpy scalars -> Python, tuples -> lists."""
+    if isinstance(obj, dict):
+        return {str(k): _clean(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_clean(v) for v in obj]
+    if hasattr(obj, "item") and not isinstance(obj, str):
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def to_json(result: dict) -> str:
+    """The result as strict JSON text (no NaN)."""
+    return json.dumps(_clean(result), indent=2, allow_nan=False) + "\n"
+
+
+def _fmt(v, digits: int = 3) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, float):
+        if not math.isfinite(v):
+            return "-"
+        return f"{v:.{digits}g}" if abs(v) < 1e4 else f"{v:.3e}"
+    return str(v)
+
+
+def _headline(result: dict) -> str:
+    verdict = result["verdict"]
+    if verdict == "named":
+        parts = []
+        for name in result["effects"]:
+            s = result["strength"][name]
+            lo, hi = s["interval"]
+            parts.append(f"**{name}** (strength {_fmt(s['value'])}, 95 % interval "
+                         f"{_fmt(lo)}-{_fmt(hi)} {s['unit']})")
+        return "Verdict: named " + " then ".join(parts) + "."
+    if verdict == "ambiguous":
+        a, b = result["ambiguous_between"]
+        sep = result.get("separating_measurement") or {}
+        cond = ", ".join(f"{k}={_fmt(v)}" for k, v in (sep.get("conditions") or {}).items())
+        return (f"Verdict: ambiguous between **{a}** and **{b}**; the measurement that "
+                f"separates them best: {cond} (predicted "
+                + ", ".join(f"{k} {_fmt(v)} Hz" for k, v in (sep.get("frequency_hz") or
+                                                              {}).items()) + ").")
+    if verdict == "unexplained":
+        partial = result.get("partial_effects") or []
+        extra = f" (partly reduced by {', '.join(partial)})" if partial else ""
+        return ("Verdict: unexplained: a significant gap remains that no candidate effect "
+                f"closes{extra}.")
+    return "Verdict: no significant disagreement between model and measurements."
+
+
+def render_markdown(result: dict) -> str:
+    """A one-page markdown report."""
+    lines = [f"# Reconciliation: model `{result.get('model', '?')}` vs "
+             f"{result['n_observations']} observations", "", _headline(result), "",
+             "## Gap before and after", "", "| metric | before | after |", "|---|---|---|"]
+    for key, label in _GAP_ROWS:
+        lines.append(f"| {label} | {_fmt(result['gap_before'].get(key))} | "
+                     f"{_fmt(result['gap_after'].get(key))} |")
+    lines += ["", "## Calibrated parameters", "", "| parameter | before | after |",
+              "|---|---|---|"]
+    before, after = result["params_before"]["values"], result["params_after"]["values"]
+    for name in before:
+        lines.append(f"| {name} | {_fmt(before[name])} | {_fmt(after.get(name))} |")
+    for r in result["rounds"]:
+        given = ", ".join(r["given"]) or "base model"
+        lines += ["", f"## Candidates, round {r['round']} (given: {given})", "",
+                  "| effect | LR statistic | p | p (Holm) | strength | held-out RMSE (Hz) "
+                  "| passes |", "|---|---|---|---|---|---|---|"]
+        for c in r["candidates"]:
+            lines.append(f"| {c['name']} | {_fmt(c['statistic'])} | {_fmt(c['p_value'])} | "
+                         f"{_fmt(c['p_holm'])} | {_fmt(c['strength'])} | "
+                         f"{_fmt(c.get('heldout_rmse_hz'))} | {_fmt(c['passes'])} |")
+    lines += ["", "## Where the base model disagrees (standardised residuals)", "",
+              "| covariate | test | p (Holm) | significant |", "|---|---|---|---|"]
+    for t in result["localisation_before"]:
+        lines.append(f"| {t['covariate']} | {t['test']} | {_fmt(t['p_holm'])} | "
+                     f"{_fmt(t['significant'])} |")
+    if result.get("ignored_rows"):
+        lines += ["", f"{len(result['ignored_rows'])} rows ignored (the model cannot predict "
+                  "them): " + ", ".join(f"{r['component']} mode {_fmt(r['mode'])}"
+                                         for r in result["ignored_rows"])]
+    t = result["timings_s"]
+    lines += ["", f"Time: {_fmt(t['total'])} s total, {_fmt(t['model'])} s in the model "
+              f"({t['n_model_evaluations']} evaluations), {_fmt(t['statistics'])} s statistics.",
+              ""]
+    return "\n".join(lines)
+
+
+def _html(markdown: str) -> str:
+    """A static page: the markdown's tables as HTML tables, the rest as paragraphs."""
+    body, table = [], []
+
+    def flush() -> None:
+        if table:
+            rows = [r for r in table if not set(r.replace("|", "").strip()) <= {"-"}]
+            cells = [[html.escape(c.strip()) for c in r.strip("|").split("|")] for r in rows]
+            head = "".join(f"<th>{c}</th>" for c in cells[0])
+            rest = "".join("<tr>" + "".join(f"<td>{c}</td>" for c in r) + "</tr>"
+                           for r in cells[1:])
+            body.append(f"<table><tr>{head}</tr>{rest}</table>")
+            table.clear()
+
+    for line in markdown.splitlines():
+        if line.startswith("|"):
+            table.append(line)
+            continue
+        flush()
+        text = html.escape(line).replace("**", "")
+        if line.startswith("# "):
+            body.append(f"<h1>{text[2:]}</h1>")
+        elif line.startswith("## "):
+            body.append(f"<h2>{text[3:]}</h2>")
+        elif line.strip():
+            body.append(f"<p>{text}</p>")
+    flush()
+    style = ("body{font-family:sans-serif;max-width:60em;margin:2em auto}"
+             "table{border-collapse:collapse}td,th{border:1px solid #ccc;padding:2px 8px}")
+    return (f"<!doctype html><html><head><meta charset='utf-8'><title>Reconciliation</title>"
+            f"<style>{style}</style></head><body>{''.join(body)}</body></html>\n")
+
+
+def write_report(result: dict, out_dir: str | Path, stem: str = "reconcile") -> dict[str, Path]:
+    """Write ``<stem>.json``, ``<stem>.md`` and ``<stem>.html`` into ``out_dir`` atomically."""
+    out = Path(out_dir)
+    markdown = render_markdown(result)
+    return {
+        "json": atomic_write_text(out / f"{stem}.json", to_json(result)),
+        "markdown": atomic_write_text(out / f"{stem}.md", markdown),
+        "html": atomic_write_text(out / f"{stem}.html", _html(markdown)),
+    }

@@ -1,0 +1,153 @@
+"""A validated GP surrogate of one study output, predicting from tables of named parameters.
+
+Sobol' indices and the proposal search need a predictor that takes the same tables the
+evaluator takes (named, unit-suffixed columns, categoricals as labels) and carries its
+validation verdict. :class:`StudySurrogate` is that adapter: the ``surrogate`` package's
+:class:`~surrogate.encoding.InputEncoder` turns a table into unit-cube features (one-hot for
+``glass``), :class:`~surrogate.gp.GPSurrogate` predicts, and ``validation_`` holds the
+:func:`surrogate.validation.validate` report (``passed``, ``reasons``...) that the
+sensitivity gate reads.
+
+:func:`fit_study_surrogate` fits one on a study's ``ok`` rows. It is fitted in memory each
+time: persisting fitted models in the study directory belongs to the ``surrogate`` package
+(``chatter fit``); any object with ``predict(X, return_std=...)`` and ``validation_`` can be
+passed to the study functions instead.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from chatter import InvalidParameter, StudyError
+
+__all__ = ["StudySurrogate", "fit_study_surrogate"]
+
+log = logging.getLogger(__name__)
+
+
+class StudySurrogate:
+    """``predict(table, return_std=False)`` of a fitted GP over a parameter space.
+
+    Parameters
+    ----------
+    encoder
+        ``surrogate.encoding.InputEncoder`` of the space (free inputs + fixed values).
+    model
+        A fitted ``GPSurrogate`` on ``encoder.transform`` features.
+    target
+        Name of the output it predicts.
+    validation
+        The validation report as a dict (``passed``, ``reasons``, ``q2_holdout``...).
+    n_train, n_dropped
+        Training rows used, and rows dropped (failed points, missing output, duplicates).
+    """
+
+    def __init__(
+        self,
+        encoder: Any,
+        model: Any,
+        *,
+        target: str,
+        validation: Mapping[str, Any] | None = None,
+        n_train: int = 0,
+        n_dropped: int = 0,
+    ) -> None:
+        self.encoder = encoder
+        self.model = model
+        self.target = target
+        self.validation_ = dict(validation) if validation is not None else None
+        self.n_train = int(n_train)
+        self.n_dropped = int(n_dropped)
+
+    def predict(self, X: pd.DataFrame, return_std: bool = False) -> Any:
+        """Predicted mean (and standard deviation) at the rows of ``X``, shape (n,)."""
+        features = self.encoder.transform(_drop_unknown(X, self.encoder))
+        return self.model.predict(features, return_std=return_std)
+
+    def summary(self) -> dict[str, Any]:
+        """The figures a report quotes: validation headline numbers and training counts."""
+        v = self.validation_ or {}
+        keys = ("passed", "reasons", "q2_holdout", "q2_cv", "coverage_95",
+                "classification_accuracy")
+        return {
+            "target": self.target,
+            "n_train": self.n_train,
+            "n_dropped": self.n_dropped,
+            **{k: v.get(k) for k in keys},
+        }
+
+
+def _drop_unknown(X: pd.DataFrame, encoder: Any) -> pd.DataFrame:
+    """Keep the encoder's columns only (outputs and bookkeeping columns may ride along)."""
+    known = set(encoder.names) | set(encoder.fixed)
+    return X[[c for c in X.columns if c in known]]
+
+
+def fit_study_surrogate(
+    study: Any,
+    target: str = "instability_index",
+    *,
+    seed: int = 0,
+    n_restarts: int = 3,
+    validate: bool = True,
+) -> StudySurrogate:
+    """Fit and validate a GP of ``target`` on a study's successful points.
+
+    ``study`` is a ``doe.Study`` or a study directory. Failed points, rows without a finite
+    ``target`` and duplicate inputs are dropped (counted in ``n_dropped``). The
+    classification gate is switched on for ``instability_index`` (threshold 0: stable or
+    not). With ``validate=False`` the model carries no verdict (and the gate refuses it).
+    """
+    import doe
+    from surrogate.encoding import InputEncoder
+    from surrogate.gp import GPSurrogate
+    from surrogate.validation import MIN_POINTS
+    from surrogate.validation import validate as validate_model
+
+    if isinstance(study, str | os.PathLike):
+        study = doe.open_study(study)
+    results = study.results()
+    if target not in results.columns:
+        outputs = [c for c in results.columns if c not in study.space.names
+                   and c not in study.space.fixed and c not in doe.store.RESERVED]
+        raise InvalidParameter(
+            f"target: {target!r} is not an output of {study.path}; outputs: {outputs}"
+        )
+    encoder = InputEncoder.from_space(study.space)
+    ok = results["status"].astype(str) == "ok"
+    y_all = pd.to_numeric(results[target], errors="coerce")
+    keep = ok & y_all.notna() & np.isfinite(y_all.astype(float))
+    table = results.loc[keep, encoder.names].reset_index(drop=True)
+    y = y_all[keep].to_numpy(dtype=float)
+    features = encoder.transform(table)
+    _, first = np.unique(np.round(features, 12), axis=0, return_index=True)
+    first = np.sort(first)
+    features, y = features[first], y[first]
+    n_dropped = len(results) - len(y)
+    if len(y) < max(MIN_POINTS, encoder.n_features + 1):
+        raise StudyError(
+            f"surrogate of {target}: {len(y)} usable points in {study.path} (need at least "
+            f"{max(MIN_POINTS, encoder.n_features + 1)}); run a larger sweep"
+        )
+    estimator = GPSurrogate(
+        bounds=np.column_stack([np.zeros(encoder.n_features), np.ones(encoder.n_features)]),
+        n_restarts_optimizer=int(n_restarts),
+        random_state=int(seed),
+    )
+    model = estimator.fit(features, y)
+    report = None
+    if validate:
+        threshold = 0.0 if target == "instability_index" else None
+        report = validate_model(
+            estimator, features, y, random_state=int(seed), threshold=threshold, fitted=model
+        ).to_dict()
+        log.info("surrogate of %s: passed=%s %s", target, report["passed"], report["reasons"])
+    return StudySurrogate(
+        encoder, model, target=target, validation=report, n_train=len(y), n_dropped=n_dropped
+    )

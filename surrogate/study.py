@@ -1,0 +1,360 @@
+"""Surrogates of a study: fit to a sweep's table, validate, persist, predict, refine.
+
+This module is the bridge between the study directory (read through :mod:`doe`) and the
+numeric estimator (:class:`surrogate.gp.GPSurrogate`, which knows nothing of tables):
+
+- :func:`training_data` turns a study's results into GP inputs: rows whose ``status`` is not
+  ``ok`` or whose target is missing/not finite are **excluded and counted**; rows with the
+  same encoded inputs are **merged** (their target averaged, the count reported), because a
+  deterministic model gives them the same value and duplicates make the covariance matrix
+  singular; past ``n_max`` usable points a space-filling subset is used (:mod:`surrogate.subset`).
+- :func:`fit_study` fits and validates (:func:`surrogate.validation.validate`) and writes
+  ``STUDY/surrogates/<target>.joblib`` and ``<target>.validation.json`` atomically.
+- :class:`StudySurrogate` is what is saved: the input encoder (built from the study's
+  space), the fitted GP, the target, the stability threshold, a SHA-256 hash of the
+  training data and the package versions. :meth:`StudySurrogate.predict` takes a table.
+- :func:`refine_study` runs the AK-MCS boundary refinement (:mod:`surrogate.adaptive`) with
+  each batch evaluated in parallel by the sweep runner (``doe.add_points``), so added
+  points land in the study like any other.
+
+Models are stored with joblib (pickle): load only files you wrote yourself.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.metadata
+import json
+import logging
+import os
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import joblib
+import numpy as np
+import pandas as pd
+
+import doe
+from chatter import InvalidParameter, StudyError, __version__
+from chatter.atomic import atomic_write, atomic_write_json
+from surrogate.adaptive import RefinementResult, refine_boundary
+from surrogate.encoding import InputEncoder
+from surrogate.gp import GPSurrogate
+from surrogate.subset import N_HYPER, farthest_point_subset, fit_hyper_subset
+from surrogate.validation import MIN_POINTS, Gates, ValidationReport, validate
+
+log = logging.getLogger(__name__)
+
+FORMAT = "chatter-surrogate/1"
+SURROGATE_DIR = "surrogates"
+DEFAULT_TARGET = "instability_index"
+DEFAULT_EVALUATOR = "fem:evaluate"
+N_MAX = 2000
+"""Most points an exact GP is fitted on (see :mod:`surrogate.subset` and docs/surrogate.md)."""
+
+_SIGNED_TARGETS = {"instability_index": 0.0}
+
+
+def default_threshold(target: str) -> float | None:
+    """Stability threshold of a signed target (0 for the instability index), else None."""
+    return _SIGNED_TARGETS.get(target)
+
+
+@dataclass(frozen=True)
+class TrainingData:
+    """GP training set drawn from a study table (``Z`` encoded in the unit cube)."""
+
+    X: pd.DataFrame
+    Z: np.ndarray
+    y: np.ndarray
+    n_rows: int
+    n_failed: int
+    n_duplicates: int
+
+    @property
+    def n_used(self) -> int:
+        """Distinct usable points."""
+        return len(self.y)
+
+
+def training_data(results: pd.DataFrame, encoder: InputEncoder, target: str) -> TrainingData:
+    """Usable, de-duplicated training points of ``target`` from a results table."""
+    if target not in results.columns:
+        numeric = [
+            c
+            for c in results.columns
+            if c not in encoder.names and c not in encoder.fixed
+            and pd.api.types.is_numeric_dtype(results[c])
+            and c not in ("point_id", "elapsed_s", "attempts")
+        ]
+        raise InvalidParameter(
+            f"--target: unknown column {target!r}; numeric outputs of this study: "
+            f"{', '.join(numeric) or 'none'}"
+        )
+    values = pd.to_numeric(results[target], errors="coerce").to_numpy(dtype=float, copy=True)
+    ok = np.isfinite(values)
+    if "status" in results.columns:
+        ok &= (results["status"] == "ok").to_numpy()
+    X = results.loc[ok, encoder.names].reset_index(drop=True)
+    y = values[ok]
+    Z = encoder.transform(X) if len(X) else np.empty((0, encoder.n_features))
+    n_dup = 0
+    if len(Z):
+        keys = pd.DataFrame(np.round(Z, 12))
+        groups = keys.groupby(list(keys.columns), sort=False).ngroup().to_numpy()
+        n_dup = len(groups) - int(groups.max()) - 1
+        if n_dup:
+            first = pd.Series(np.arange(len(groups))).groupby(groups).first().to_numpy()
+            y = pd.Series(y).groupby(groups).mean().to_numpy()
+            X, Z = X.iloc[first].reset_index(drop=True), Z[first]
+    return TrainingData(X, Z, y, len(results), int((~ok).sum()), n_dup)
+
+
+def data_hash(Z: np.ndarray, y: np.ndarray, feature_names: list[str]) -> str:
+    """SHA-256 of the encoded training inputs, targets and feature names."""
+    h = hashlib.sha256()
+    h.update(json.dumps(feature_names).encode())
+    h.update(np.ascontiguousarray(Z, dtype=float).tobytes())
+    h.update(np.ascontiguousarray(y, dtype=float).tobytes())
+    return h.hexdigest()
+
+
+def _versions() -> dict[str, str]:
+    out = {"chatter": __version__}
+    for pkg in ("scikit-learn", "numpy", "scipy", "joblib"):
+        try:
+            out[pkg] = importlib.metadata.version(pkg)
+        except importlib.metadata.PackageNotFoundError:  # pragma: no cover
+            out[pkg] = "unknown"
+    return out
+
+
+@dataclass
+class StudySurrogate:
+    """A fitted surrogate of one study output, with what is needed to trust and reuse it."""
+
+    encoder: InputEncoder
+    model: GPSurrogate
+    target: str
+    threshold: float | None
+    space: dict
+    info: dict = field(default_factory=dict)
+
+    def predict(self, points: pd.DataFrame) -> pd.DataFrame:
+        """Mean, std, 95 % interval (and ``p_unstable`` = P(target > threshold)) per row.
+
+        ``points`` holds the free parameters (fixed ones may be given if they equal the
+        study's values); anything else is a one-line InvalidParameter.
+        """
+        if not isinstance(points, pd.DataFrame) or not len(points):
+            raise InvalidParameter("points: expected a non-empty table of parameter values")
+        z = self.encoder.transform(self.encoder.check_frame(points))
+        mean, std = self.model.predict(z, return_std=True)
+        lower, upper = self.model.predict_interval(z, 0.95)
+        out = points[self.encoder.names].reset_index(drop=True).copy()
+        t = self.target
+        out[f"{t}_mean"], out[f"{t}_std"] = mean, std
+        out[f"{t}_lower_95"], out[f"{t}_upper_95"] = lower, upper
+        if self.threshold is not None:
+            out["p_unstable"] = self.model.probability_above(z, self.threshold)
+        return out
+
+
+def model_path(study_path: str | os.PathLike, target: str = DEFAULT_TARGET) -> Path:
+    """Where :func:`fit_study` stores the model of ``target``."""
+    return Path(study_path) / SURROGATE_DIR / f"{target}.joblib"
+
+
+def save_surrogate(surrogate: StudySurrogate, path: str | os.PathLike) -> Path:
+    """Write ``surrogate`` to ``path`` atomically (joblib)."""
+    payload = {"format": FORMAT, "surrogate": surrogate}
+    return atomic_write(path, lambda tmp: joblib.dump(payload, tmp))
+
+
+def load_surrogate(path: str | os.PathLike) -> StudySurrogate:
+    """Read a model written by :func:`save_surrogate`; StudyError if missing or corrupt."""
+    path = Path(path)
+    if not path.is_file():
+        raise StudyError(f"{path}: no surrogate model; run 'chatter fit' on the study first")
+    try:
+        payload = joblib.load(path)
+    except Exception as exc:  # unpickling raises many types; all mean "not a model"
+        raise StudyError(
+            f"{path}: corrupt surrogate model ({type(exc).__name__}); refit it"
+        ) from None
+    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
+        raise StudyError(f"{path}: not a {FORMAT} model file; refit it with 'chatter fit'")
+    surrogate = payload["surrogate"]
+    saved = surrogate.info.get("versions", {}).get("scikit-learn")
+    now = _versions()["scikit-learn"]
+    if saved and saved != now:
+        log.warning(
+            "%s was fitted with scikit-learn %s, running %s; refit if predictions look off",
+            path, saved, now,
+        )
+    return surrogate
+
+
+def fit_study(
+    study_path: str | os.PathLike,
+    target: str = DEFAULT_TARGET,
+    *,
+    threshold: float | None = None,
+    transform: str = "none",
+    n_restarts: int = 5,
+    seed: int = 0,
+    n_max: int = N_MAX,
+    n_hyper: int = N_HYPER,
+    gates: Gates | None = None,
+    run_validation: bool = True,
+    write: bool = True,
+) -> tuple[StudySurrogate, ValidationReport | None]:
+    """Fit (and validate) a GP of ``target`` over a study's free parameters.
+
+    ``threshold`` defaults to 0 for the instability index (switching on the stable/unstable
+    classification and ``p_unstable``) and None otherwise. Past ``n_hyper`` points the
+    hyperparameters are optimised on a space-filling subset and frozen (also in the
+    validation folds); past ``n_max`` the GP is conditioned on a subset and the rest scored
+    as an extra hold-out. With ``write`` the model and the validation are stored under
+    ``STUDY/surrogates/``.
+    """
+    if not isinstance(n_max, int) or n_max < MIN_POINTS:
+        raise InvalidParameter(f"n_max must be an integer >= {MIN_POINTS}; got {n_max!r}")
+    if not isinstance(n_hyper, int) or n_hyper < MIN_POINTS:
+        raise InvalidParameter(f"n_hyper must be an integer >= {MIN_POINTS}; got {n_hyper!r}")
+    study = doe.open_study(study_path)
+    encoder = InputEncoder.from_space(study.space)
+    data = training_data(study.results(), encoder, target)
+    need = max(MIN_POINTS, encoder.n_features + 1)
+    if data.n_used < need:
+        raise InvalidParameter(
+            f"study {study.path}: {data.n_used} usable points of {target!r} "
+            f"({data.n_failed} failed, {data.n_duplicates} duplicates) for "
+            f"{encoder.n_features} inputs; need at least {need}"
+        )
+    if threshold is None:
+        threshold = default_threshold(target)
+    Z, y, extra = data.Z, data.y, None
+    if data.n_used > n_max:
+        keep = farthest_point_subset(Z, n_max, seed=seed)
+        rest = np.setdiff1d(np.arange(data.n_used), keep)
+        extra = (Z[rest], y[rest])
+        Z, y = Z[keep], y[keep]
+    estimator = GPSurrogate(
+        bounds=[(0.0, 1.0)] * encoder.n_features,
+        n_restarts_optimizer=n_restarts,
+        target_transform=transform,
+        random_state=seed,
+    )
+    model, frozen = fit_hyper_subset(estimator, Z, y, n_hyper, seed=seed)
+    report = None
+    if run_validation:
+        report = validate(
+            frozen, Z, y, threshold=threshold, gates=gates or Gates(), random_state=seed,
+            fitted=model, extra=extra,
+        )
+    info = {
+        "study": str(study.path),
+        "data_hash": data_hash(Z, y, encoder.feature_names),
+        "versions": _versions(),
+        "n_rows": data.n_rows,
+        "n_failed": data.n_failed,
+        "n_duplicates": data.n_duplicates,
+        "n_used": data.n_used,
+        "n_train": len(y),
+        "n_left_out": 0 if extra is None else len(extra[1]),
+        "n_hyper": min(n_hyper, len(y)),
+        "hyperparameters_refit_per_fold": len(y) <= n_hyper,
+        "transform": transform,
+        "seed": seed,
+        "hyperparameters": model.hyperparameters(),
+    }
+    surrogate = StudySurrogate(
+        encoder=encoder, model=model, target=target, threshold=threshold,
+        space=study.space.to_dict(), info=info,
+    )
+    if report is not None:
+        report.context.update({k: v for k, v in info.items() if k != "hyperparameters"})
+        report.context["target"] = target
+        report.context["threshold"] = threshold
+    if write:
+        save_surrogate(surrogate, model_path(study.path, target))
+        if report is not None:
+            atomic_write_json(validation_path(study.path, target), report.to_dict())
+    return surrogate, report
+
+
+def validation_path(study_path: str | os.PathLike, target: str = DEFAULT_TARGET) -> Path:
+    """Where :func:`fit_study` stores the validation of ``target``."""
+    return Path(study_path) / SURROGATE_DIR / f"{target}.validation.json"
+
+
+def resolve_evaluator(evaluate: Callable[..., Any] | str) -> tuple[Callable[..., Any], str]:
+    """A callable and its spec; ``"fem"`` means ``fem:evaluate``, imported only now."""
+    if callable(evaluate):
+        return evaluate, doe.evaluator_spec(evaluate)
+    spec = DEFAULT_EVALUATOR if evaluate == "fem" else evaluate
+    return doe.import_callable(spec), spec
+
+
+def refine_study(
+    study_path: str | os.PathLike,
+    *,
+    budget: int,
+    batch_size: int = 4,
+    evaluate: Callable[..., Any] | str = DEFAULT_EVALUATOR,
+    target: str = DEFAULT_TARGET,
+    threshold: float = 0.0,
+    u_stop: float = 2.0,
+    n_candidates: int = 10_000,
+    transform: str = "none",
+    n_restarts: int = 2,
+    seed: int = 0,
+    jobs: int = 2,
+    backend: str = "loky",
+    executor: Any = None,
+    progress: bool = False,
+) -> RefinementResult:
+    """Add up to ``budget`` points to a study where the sign of ``target`` is uncertain.
+
+    Each batch of ``batch_size`` points is appended with ``doe.add_points`` and evaluated
+    in parallel by the sweep runner (``jobs`` workers of ``backend``, or ``executor``), so
+    an interrupted refinement leaves evaluated points in the study and the rest pending.
+    ``evaluate`` is a callable or a ``module:function`` spec (default ``fem:evaluate``,
+    imported lazily).
+    """
+    study = doe.open_study(study_path)
+    encoder = InputEncoder.from_space(study.space)
+    data = training_data(study.results(), encoder, target)
+    need = max(MIN_POINTS // 2, encoder.n_features + 1)
+    if data.n_used < need:
+        raise InvalidParameter(
+            f"study {study.path}: {data.n_used} usable points of {target!r}; refinement "
+            f"needs at least {need} to start from"
+        )
+    func, spec = resolve_evaluator(evaluate)
+
+    def evaluate_batch(points: pd.DataFrame) -> np.ndarray:
+        start = int(study.design()["point_id"].max()) + 1
+        doe.add_points(
+            study, points, func, jobs=jobs, backend=backend, executor=executor,
+            progress=progress, evaluator=spec,
+        )
+        res = study.results()
+        res = res[res["point_id"] >= start].sort_values("point_id")
+        if target not in res.columns:
+            return np.full(len(points), np.nan)
+        vals = pd.to_numeric(res[target], errors="coerce").to_numpy(dtype=float, copy=True)
+        vals[(res["status"] != "ok").to_numpy()] = np.nan
+        return vals
+
+    estimator = GPSurrogate(
+        n_restarts_optimizer=n_restarts, target_transform=transform, random_state=seed
+    )
+    return refine_boundary(
+        evaluate_batch, data.X, data.y, encoder=encoder, budget=budget,
+        batch_size=batch_size, n_candidates=n_candidates, u_stop=u_stop,
+        threshold=threshold, estimator=estimator, random_state=seed,
+    )

@@ -1,0 +1,313 @@
+"""How well does a surrogate predict runs it has not seen, and does it know where it is unsure?
+
+:func:`validate` runs three checks on one training table and returns a
+:class:`ValidationReport`:
+
+1. **held-out split** (seeded, ``test_size`` = 20 %): fit on the rest, predict the held-out
+   points: ``q2_holdout``, ``coverage_95_holdout``;
+2. **k-fold cross-validation** (k = 5, seeded shuffle, hyperparameters re-fitted per fold):
+   every point predicted once out of fold: ``q2_cv``, ``coverage_95`` (the headline coverage:
+   it uses all n points, and re-fitting per fold makes it honest), and for a signed target the
+   stable/unstable ``classification_accuracy`` with its confusion matrix;
+3. **closed-form leave-one-out** on the fit to all points (Rasmussen & Williams eq. 5.12,
+   :meth:`surrogate.gp.GPSurrogate.loo`): ``q2_loo``, ``coverage_95_loo`` and the
+   standardised residuals, which should look like N(0, 1) draws.
+
+Definitions: ``Q2 = 1 - sum (y - mu)^2 / sum (y - mean(y))^2`` over the predicted points
+(their own mean, so a constant predictor scores 0); coverage = share of points inside their
+central 95 % predictive interval; classification = share of points where the predicted
+mean and the truth lie on the same side of ``threshold`` (``unstable`` = above it).
+
+**Gates** (:class:`Gates`, defaults from the issue): ``q2_holdout >= 0.9``;
+``coverage_95`` in ``[0.90, 0.99]``; ``classification_accuracy >= 0.95`` when classifying.
+Coverage is a binomial proportion, and with n = 50 points "1.00" (50/50) and "0.98" are not
+distinguishable, so the coverage gate fails only when the exact (Clopper-Pearson) 95 %
+confidence interval of the observed coverage lies wholly outside the band, i.e. when the
+data *show* mis-calibration. The report says which gates failed and why (``reasons``), and
+adds a hint when the fitted noise share suggests a rough target.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+from scipy import stats
+from sklearn.base import clone
+from sklearn.model_selection import KFold, train_test_split
+
+from chatter import InvalidParameter
+
+log = logging.getLogger(__name__)
+
+MIN_POINTS = 10
+"""Fewest training points :func:`validate` accepts (a 5-fold CV and a 20 % hold-out)."""
+
+ROUGH_NOISE_FRACTION = 1e-6
+"""Fitted noise share above which a deterministic target is flagged as rough.
+
+Measured (seed 0, 40-150 LHS points): smooth targets (Branin, Friedman #1, the flutter
+margin) fit a share of 1e-15 to 3e-14 (the white term sits at its lower bound); kinked ones
+(the flutter index, the four-branch system) 2e-5 to 4e-4. The GP absorbs a kink as a little
+"noise" rather than as a shorter length scale, so a small share already is the signature.
+"""
+
+
+@dataclass(frozen=True)
+class Gates:
+    """Acceptance thresholds of a surrogate (see module docstring)."""
+
+    q2_holdout_min: float = 0.9
+    coverage_low: float = 0.90
+    coverage_high: float = 0.99
+    classification_min: float = 0.95
+
+
+@dataclass
+class ValidationReport:
+    """Validation figures of one surrogate; :meth:`to_dict` is what ``validation.json`` holds."""
+
+    n_train: int
+    n_holdout: int
+    n_folds: int
+    q2_holdout: float
+    q2_cv: float
+    q2_loo: float
+    coverage_95: float
+    coverage_95_holdout: float
+    coverage_95_loo: float
+    rmse_cv: float
+    classification_accuracy: float | None
+    classification_accuracy_holdout: float | None
+    confusion_matrix: dict | None
+    loo_residuals: dict
+    hyperparameters: dict
+    passed: bool
+    reasons: list[str]
+    gates: dict
+    extra_holdout: dict | None = None
+    notes: list[str] = field(default_factory=list)
+    context: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        """JSON-friendly dict (NaN -> None)."""
+        return _jsonable(asdict(self))
+
+
+def q2_score(y: np.ndarray, mean: np.ndarray) -> float:
+    """``1 - SSE / SST`` about the points' own mean (NaN for a constant truth)."""
+    y, mean = np.asarray(y, float), np.asarray(mean, float)
+    sst = float(np.sum((y - y.mean()) ** 2))
+    return float(1.0 - np.sum((y - mean) ** 2) / sst) if sst > 0 else float("nan")
+
+
+def coverage(y: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> float:
+    """Share of ``y`` inside ``[lower, upper]``."""
+    y = np.asarray(y, float)
+    return float(np.mean((y >= lower) & (y <= upper))) if y.size else float("nan")
+
+
+def confusion(y: np.ndarray, mean: np.ndarray, threshold: float) -> dict:
+    """Stable/unstable confusion matrix (rows: truth, columns: prediction) and accuracy."""
+    truth = np.asarray(y, float) > threshold
+    pred = np.asarray(mean, float) > threshold
+    tn = int(np.sum(~truth & ~pred))
+    fp = int(np.sum(~truth & pred))
+    fn = int(np.sum(truth & ~pred))
+    tp = int(np.sum(truth & pred))
+    n = tn + fp + fn + tp
+    return {
+        "labels": ["stable", "unstable"],
+        "matrix": [[tn, fp], [fn, tp]],
+        "accuracy": (tn + tp) / n if n else float("nan"),
+        "false_stable": fn,
+        "false_unstable": fp,
+    }
+
+
+def score(estimator, X, y, *, threshold: float | None = None) -> dict:
+    """Q2, RMSE, 95 % coverage (and classification) of a fitted surrogate on (X, y)."""
+    y = np.asarray(y, float)
+    mean = estimator.predict(X)
+    lower, upper = estimator.predict_interval(X, 0.95)
+    out = {
+        "n": int(y.size),
+        "q2": q2_score(y, mean),
+        "rmse": float(np.sqrt(np.mean((y - mean) ** 2))),
+        "coverage_95": coverage(y, lower, upper),
+    }
+    if threshold is not None:
+        out["classification_accuracy"] = confusion(y, mean, threshold)["accuracy"]
+    return out
+
+
+def coverage_interval(k: int, n: int) -> tuple[float, float]:
+    """Exact (Clopper-Pearson) 95 % confidence interval of a proportion k/n."""
+    if n == 0:
+        return (0.0, 1.0)
+    ci = stats.binomtest(k, n).proportion_ci(0.95, method="exact")
+    return (float(ci.low), float(ci.high))
+
+
+def validate(
+    estimator,
+    X,
+    y,
+    *,
+    test_size: float = 0.2,
+    n_folds: int = 5,
+    random_state: int = 0,
+    threshold: float | None = None,
+    gates: Gates = Gates(),
+    fitted=None,
+    extra: tuple | None = None,
+) -> ValidationReport:
+    """Hold-out, k-fold CV and closed-form LOO validation of ``estimator`` on (X, y).
+
+    ``estimator`` is an unfitted :class:`~surrogate.gp.GPSurrogate` (cloned for every fit);
+    ``fitted`` optionally gives its fit to all of (X, y) to reuse for LOO. ``threshold``
+    switches on the stable/unstable classification (``0.0`` for the instability index).
+    ``extra = (X_extra, y_extra)`` are points not used in training (e.g. those left out of a
+    space-filling subset), scored as a further held-out set.
+    """
+    X = np.asarray(X, dtype=float)
+    y = np.asarray(y, dtype=float)
+    n = len(y)
+    if n < MIN_POINTS:
+        raise InvalidParameter(f"validation needs at least {MIN_POINTS} training points; got {n}")
+    if not 0 < test_size < 1:
+        raise InvalidParameter(f"test_size must be in (0, 1); got {test_size}")
+    if not 2 <= n_folds <= n:
+        raise InvalidParameter(f"n_folds must be in [2, {n}]; got {n_folds}")
+
+    # 1. held-out split
+    X_tr, X_te, y_tr, y_te = train_test_split(
+        X, y, test_size=test_size, random_state=random_state, shuffle=True
+    )
+    holdout = clone(estimator).fit(X_tr, y_tr)
+    ho_mean = holdout.predict(X_te)
+    ho_lo, ho_hi = holdout.predict_interval(X_te, 0.95)
+
+    # 2. k-fold CV, hyperparameters re-fitted per fold
+    cv_mean = np.empty(n)
+    cv_lo, cv_hi = np.empty(n), np.empty(n)
+    folds = KFold(n_splits=n_folds, shuffle=True, random_state=random_state)
+    for train_idx, test_idx in folds.split(X):
+        m = clone(estimator).fit(X[train_idx], y[train_idx])
+        cv_mean[test_idx] = m.predict(X[test_idx])
+        cv_lo[test_idx], cv_hi[test_idx] = m.predict_interval(X[test_idx], 0.95)
+
+    # 3. closed-form LOO on the full fit
+    full = fitted if fitted is not None else clone(estimator).fit(X, y)
+    loo = full.loo()
+    z = loo.standardized
+    loo_summary = {
+        "mean": float(np.mean(z)),
+        "std": float(np.std(z)),
+        "max_abs": float(np.max(np.abs(z))),
+        "frac_abs_gt_2": float(np.mean(np.abs(z) > 2)),
+        "frac_abs_gt_3": float(np.mean(np.abs(z) > 3)),
+        "per_point": {
+            "y": loo.y.tolist(),
+            "mean": loo.mean.tolist(),
+            "std": loo.std.tolist(),
+            "standardized": z.tolist(),
+        },
+    }
+    hyper = full.hyperparameters()
+
+    q2_ho = q2_score(y_te, ho_mean)
+    cov_cv = coverage(y, cv_lo, cv_hi)
+    k_in = int(np.sum((y >= cv_lo) & (y <= cv_hi)))
+    cov_ci = coverage_interval(k_in, n)
+
+    cls = cls_ho = None
+    conf = None
+    if threshold is not None:
+        conf = confusion(y, cv_mean, threshold)
+        cls = conf["accuracy"]
+        cls_ho = confusion(y_te, ho_mean, threshold)["accuracy"]
+
+    reasons: list[str] = []
+    if not q2_ho >= gates.q2_holdout_min:
+        reasons.append(f"q2_holdout {q2_ho:.3f} < {gates.q2_holdout_min}")
+    if cov_ci[1] < gates.coverage_low:
+        reasons.append(
+            f"coverage_95 {cov_cv:.3f} (95% CI {cov_ci[0]:.3f}-{cov_ci[1]:.3f}) below "
+            f"{gates.coverage_low}: intervals too narrow (over-confident)"
+        )
+    elif cov_ci[0] > gates.coverage_high:
+        reasons.append(
+            f"coverage_95 {cov_cv:.3f} (95% CI {cov_ci[0]:.3f}-{cov_ci[1]:.3f}) above "
+            f"{gates.coverage_high}: intervals too wide (under-confident)"
+        )
+    if cls is not None and not cls >= gates.classification_min:
+        reasons.append(
+            f"classification_accuracy {cls:.3f} < {gates.classification_min} "
+            f"({conf['false_stable']} unstable points predicted stable, "
+            f"{conf['false_unstable']} stable predicted unstable)"
+        )
+    notes: list[str] = []
+    nf = hyper.get("noise_fraction")
+    if nf is not None and np.isfinite(nf) and nf > ROUGH_NOISE_FRACTION:
+        notes.append(
+            f"the GP explains a share {nf:.1e} of the target variance as noise: for a "
+            "deterministic model this means a rough target (e.g. kinks where the dominant "
+            "mode switches); try a transform or a smoother companion target (docs/surrogate.md)"
+        )
+    if loo_summary["frac_abs_gt_3"] > 0.02:
+        notes.append(
+            f"{100 * loo_summary['frac_abs_gt_3']:.1f}% of LOO standardised residuals exceed 3 "
+            "(0.3% expected): some points are surprises to the GP"
+        )
+    if reasons and notes:
+        reasons.append("hint: " + notes[0])
+
+    extra_out = None
+    if extra is not None and len(extra[1]):
+        extra_out = score(full, extra[0], extra[1], threshold=threshold)
+
+    report = ValidationReport(
+        n_train=n,
+        n_holdout=len(y_te),
+        n_folds=n_folds,
+        q2_holdout=q2_ho,
+        q2_cv=q2_score(y, cv_mean),
+        q2_loo=q2_score(loo.y, loo.mean),
+        coverage_95=cov_cv,
+        coverage_95_holdout=coverage(y_te, ho_lo, ho_hi),
+        coverage_95_loo=float(np.mean(np.abs(z) <= stats.norm.ppf(0.975))),
+        rmse_cv=float(np.sqrt(np.mean((y - cv_mean) ** 2))),
+        classification_accuracy=cls,
+        classification_accuracy_holdout=cls_ho,
+        confusion_matrix=conf,
+        loo_residuals=loo_summary,
+        hyperparameters=hyper,
+        passed=not reasons,
+        reasons=reasons,
+        gates={**asdict(gates), "coverage_95_ci": list(cov_ci)},
+        extra_holdout=extra_out,
+        notes=notes,
+    )
+    log.info(
+        "validation: q2_holdout=%.4f q2_cv=%.4f coverage_95=%.3f passed=%s",
+        report.q2_holdout,
+        report.q2_cv,
+        report.coverage_95,
+        report.passed,
+    )
+    return report
+
+
+def _jsonable(obj):
+    if isinstance(obj, Mapping):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not np.isfinite(obj):
+        return None
+    return obj

@@ -1,0 +1,88 @@
+"""Toy evaluators for the doe tests: fast, slow, raising, hanging, crashing, flaky.
+
+Importable by name (``tests.doe_evaluators:NAME`` with the repository root on ``sys.path``,
+or ``doe_evaluators:NAME`` with ``tests/`` on it), so CLI subprocesses and loky/dask workers
+find them. All are deterministic functions of their inputs; the misbehaviour is triggered by
+parameter values, so a test chooses exactly which points misbehave.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import time
+from pathlib import Path
+
+
+def smooth(*, x: float, y: float, k: int = 1, glass: str = "dry", **_: object) -> dict:
+    """A closed form: ``f = sin(3x) + y^2 + k`` (+1 on wet glass)."""
+    f = math.sin(3.0 * x) + y**2 + k + (1.0 if glass == "wet" else 0.0)
+    return {"f": f, "label": f"k{k}-{glass}", "pid": os.getpid()}
+
+
+def slow(*, x: float, y: float, delay_s: float = 0.1, **rest: object) -> dict:
+    """``smooth`` after sleeping ``delay_s`` (sleeps, so it costs no CPU on shared cores)."""
+    time.sleep(delay_s)
+    out = smooth(x=x, y=y, **rest)
+    out.pop("pid")
+    return out
+
+
+def misbehaving(*, x: float, y: float, **_: object) -> dict:
+    """Raises ValueError for 0.2 <= x < 0.4, hangs (sleeps an hour) for x >= 0.9, else ok."""
+    if 0.2 <= x < 0.4:
+        raise ValueError(f"toy model diverged at x={x:.3f}")
+    if x >= 0.9:
+        time.sleep(3600)
+    return {"f": x + y}
+
+
+def crashing(*, x: float, y: float, **_: object) -> dict:
+    """Kills its own process (as a segfault or the OOM killer would) for x >= 0.9."""
+    if x >= 0.9:
+        os.kill(os.getpid(), signal.SIGKILL)
+    return {"f": x + y}
+
+
+def flaky(*, x: float, y: float, marker_dir: str, **_: object) -> dict:
+    """Fails the first attempt at each point (a marker file remembers it), then succeeds."""
+    marker = Path(marker_dir) / f"{x!r}-{y!r}"
+    if not marker.exists():
+        marker.touch()
+        raise RuntimeError("transient licence-server hiccup")
+    return {"f": x + y}
+
+
+def bad_return(*, x: float, y: float, **_: object):
+    """Returns a list instead of a mapping for x < 0.5."""
+    return [x, y] if x < 0.5 else {"f": x}
+
+
+def by_mapping(parameters):
+    """The ``fem.evaluate(parameters: Mapping)`` calling style."""
+    return {"f": parameters["x"] + parameters["y"], "n_inputs": len(parameters)}
+
+
+by_mapping.parameter_ranges = {"x": (0.0, 1.0), "y": (-1.0, 1.0), "k": (0, 5)}
+
+
+#: A small space for the toy evaluators: two continuous inputs, an integer and a categorical.
+TOY_SPACE = {
+    "study": {"name": "toy", "evaluator": "doe_evaluators:smooth"},
+    "parameters": {
+        "x": {"unit": "1", "bounds": [0.0, 1.0]},
+        "y": {"unit": "1", "bounds": [-1.0, 1.0]},
+        "k": {"kind": "integer", "bounds": [0, 3]},
+        "glass": {"choices": ["dry", "wet"]},
+    },
+}
+
+
+def blas_threads(*, x: float, y: float, **_: object) -> dict:
+    """How many BLAS/OpenMP threads this worker may use (threadpoolctl), and its pid."""
+    from threadpoolctl import threadpool_info
+
+    pools = threadpool_info()
+    return {"max_threads": max((p["num_threads"] for p in pools), default=1),
+            "n_pools": len(pools), "pid": os.getpid()}

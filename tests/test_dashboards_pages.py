@@ -1,0 +1,539 @@
+"""Dashboard pages from small fixtures: valid self-contained HTML with the expected figures,
+titles and data, sections absent (and said so) when data are missing, atomic writes."""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+from html.parser import HTMLParser
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("plotly")
+
+import dashboards  # noqa: E402
+import doe  # noqa: E402
+from chatter import StudyError  # noqa: E402
+from doe.space import ParameterSpace  # noqa: E402
+
+VOID = {"meta", "br", "hr", "img", "input", "link", "area", "base", "col", "embed", "source",
+        "track", "wbr", "param"}
+
+
+class _Checker(HTMLParser):
+    """Balanced tags, and every URL-bearing attribute local (a #fragment) or absent."""
+
+    def __init__(self) -> None:
+        super().__init__(convert_charrefs=True)
+        self.stack: list[str] = []
+        self.errors: list[str] = []
+        self.ids: list[str] = []
+        self.tags: dict[str, int] = {}
+        self.scripts_with_src = 0
+        self.captions: list[str] = []
+        self._in_caption = False
+
+    def handle_starttag(self, tag, attrs):
+        self.tags[tag] = self.tags.get(tag, 0) + 1
+        a = dict(attrs)
+        if "id" in a:
+            self.ids.append(a["id"])
+        for key in ("src", "href", "action", "data"):
+            v = a.get(key)
+            if v is not None and not v.startswith("#"):
+                self.errors.append(f"<{tag} {key}={v!r}> points outside the page")
+        if tag == "script" and "src" in a:
+            self.scripts_with_src += 1
+        if tag == "figcaption":
+            self._in_caption = True
+            self.captions.append("")
+        if tag not in VOID:
+            self.stack.append(tag)
+
+    def handle_endtag(self, tag):
+        if tag == "figcaption":
+            self._in_caption = False
+        if tag in VOID:
+            return
+        if not self.stack or self.stack[-1] != tag:
+            self.errors.append(f"unbalanced </{tag}> (open: {self.stack[-3:]})")
+            return
+        self.stack.pop()
+
+    def handle_data(self, data):
+        if self._in_caption:
+            self.captions[-1] += data
+
+
+def check_html(path: Path) -> tuple[str, _Checker]:
+    """Parse a written page and assert it is well formed and self-contained."""
+    text = path.read_text(encoding="utf-8")
+    assert text.startswith("<!DOCTYPE html>")
+    checker = _Checker()
+    checker.feed(text)
+    checker.close()
+    assert not checker.errors, checker.errors[:5]
+    assert checker.stack == [], checker.stack
+    assert checker.tags.get("title") == 1 and checker.tags.get("link", 0) == 0
+    assert checker.scripts_with_src == 0
+    # plotly.js is inlined once, in the head; outside it no URL at all
+    first = text.index("<script")
+    end = text.index("</script>", first)
+    assert end - first > 1_000_000, "plotly.js bundle not embedded"
+    rest = text[:first] + text[end:]
+    assert not re.search(r"https?://|//cdn", rest), re.findall(r".{40}https?://.{40}", rest)[:3]
+    assert text.count("Plotly.newPlot") == sum(i.startswith("plot-") for i in checker.ids)
+    return text, checker
+
+
+def figure_ids(checker: _Checker) -> set[str]:
+    return {i[4:] for i in checker.ids if i.startswith("fig-")}
+
+
+# -- a sweep study from a toy evaluator ----------------------------------------------------
+def toy(*, neck_width_mm: float, neck_height_mm: float, friction_coefficient: float,
+        glass: str = "dry") -> dict:
+    """A made-up stability margin: unstable when friction beats the neck's stiffness."""
+    if friction_coefficient > 1.1:
+        raise RuntimeError("toy solver: Newton did not converge")
+    index = friction_coefficient - 0.5 * neck_width_mm + 0.1 * neck_height_mm
+    return {
+        "instability_index": index,
+        "unstable_count": int(index > 0),
+        "dominant_frequency_hz": 8.0 + 4.0 * neck_height_mm if index > 0 else None,
+        "converged": True,
+    }
+
+
+def toy_space() -> ParameterSpace:
+    return ParameterSpace.from_dict({
+        "study": {"name": "toy-wiper", "description": "toy stability margin"},
+        "parameters": {
+            "neck_width_mm": {"bounds": [0.5, 2.0], "unit": "mm"},
+            "neck_height_mm": {"bounds": [0.5, 1.5], "unit": "mm"},
+            "friction_coefficient": {"bounds": [0.2, 1.2]},
+        },
+        "fixed": {"glass": "dry"},
+    })
+
+
+@pytest.fixture(scope="module")
+def study_dir(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("dash") / "study"
+    space = toy_space()
+    doe.run_sweep(space, doe.design_lhs(space, 48, seed=3), toy, path, backend="serial",
+                  jobs=1, progress=False, evaluator="tests:toy")
+    return path
+
+
+def test_sweep_page_is_valid_self_contained_html(study_dir, tmp_path):
+    out = dashboards.build_sweep_page(study_dir, tmp_path / "sweep.html")
+    text, checker = check_html(out)
+    assert figure_ids(checker) == {
+        "stability-index", "stability-frequency", "stability-modes", "coverage-matrix",
+        "failures-errors", "timings-histogram", "timings-progress"}
+    for title in ("Sweep: toy-wiper", "Stability maps", "Design coverage", "Failures",
+                  "Timings", "instability_index over pairs of parameters"):
+        assert title in text
+    assert 4e6 < out.stat().st_size < 10e6
+    assert not list(tmp_path.glob(".*.tmp"))
+
+
+def test_sweep_page_data_match_the_study(study_dir):
+    results = doe.open_study(study_dir).results()
+    ok = results[results["status"] == "ok"]
+    failed = results[results["status"] == "failed"]
+    assert len(failed) > 0 and len(ok) > 10  # the fixture exercises both
+    assert (failed["friction_coefficient"] > 1.1).all()
+    page = dashboards.sweep_page(study_dir)
+    figs = page.figures
+    idx = ok["instability_index"].to_numpy(float)
+    unstable = idx > 0
+    assert 0 < unstable.sum() < len(idx)
+    # first subplot pair: neck_width_mm (x) vs neck_height_mm (y); trace 0 stable, 1 unstable
+    stable_tr, unstable_tr = figs["stability-index"].data[:2]
+    assert unstable_tr.name == "unstable" and unstable_tr.marker.symbol == "diamond"
+    np.testing.assert_allclose(np.asarray(unstable_tr.x), ok["neck_width_mm"][unstable])
+    np.testing.assert_allclose(np.asarray(unstable_tr.y), ok["neck_height_mm"][unstable])
+    np.testing.assert_allclose(np.asarray(unstable_tr.marker.color), idx[unstable])
+    np.testing.assert_allclose(np.asarray(stable_tr.marker.color), idx[~unstable])
+    # 3 numeric parameters -> 3 pairs x 2 traces
+    assert len(figs["stability-index"].data) == 6
+    lim = figs["stability-index"].layout.coloraxis
+    assert lim.cmin == -lim.cmax == -np.max(np.abs(idx))  # symmetric: white at 0
+    freq = ok["dominant_frequency_hz"].to_numpy(float)
+    np.testing.assert_allclose(np.asarray(figs["stability-frequency"].data[1].marker.color),
+                               freq[unstable])
+    # coverage: every design point once, failed ones as failed
+    spl = {t.name: len(t.dimensions[0].values) for t in figs["coverage-matrix"].data}
+    assert spl == {"stable": int((~unstable).sum()), "unstable": int(unstable.sum()),
+                   "failed": len(failed)}
+    bar = figs["failures-errors"].data[0]
+    assert len(bar.y) == 1 and "toy solver: Newton did not converge" in bar.y[0]
+    assert list(bar.x) == [len(failed)]
+    hist = {t.name: len(t.x) for t in figs["timings-histogram"].data}
+    assert hist == {"ok": len(ok), "failed": len(failed)}
+
+
+def test_sweep_page_of_study_without_results_says_so(study_dir, tmp_path):
+    import shutil
+
+    copy = tmp_path / "empty"
+    shutil.copytree(study_dir, copy)
+    for part in (copy / "results").glob("*.parquet"):
+        part.unlink()
+    out = dashboards.build_sweep_page(copy, tmp_path / "empty.html")
+    text, checker = check_html(out)
+    assert figure_ids(checker) == {"coverage-matrix"}
+    assert "No point has finished successfully yet" in text and "No timings recorded yet" in text
+    assert 'class="absent"' in text
+    pending = dashboards.sweep_page(copy).figures["coverage-matrix"].data
+    assert [t.name for t in pending] == ["pending"] and len(pending[0].dimensions[0].values) == 48
+
+
+def test_sweep_page_without_stability_output(tmp_path):
+    space = doe.load_space(Path(doe.__file__).parent / "examples" / "demo.toml")
+    from doe.analytic import ishigami
+
+    path = tmp_path / "ishi"
+    doe.run_sweep(space, doe.design_lhs(space, 16, seed=0), ishigami, path, backend="serial",
+                  jobs=1, progress=False)
+    page = dashboards.sweep_page(path)
+    out = page.write(tmp_path / "ishi.html")
+    text, checker = check_html(out)
+    assert "stability-index" not in figure_ids(checker)
+    assert "no &#x27;instability_index&#x27; column" in text and "outputs: y" in text
+    assert [t.name for t in page.figures["coverage-matrix"].data] == ["done"]
+
+
+def test_not_a_study_raises_study_error(tmp_path):
+    with pytest.raises(StudyError, match="not a study directory"):
+        dashboards.build_sweep_page(tmp_path, tmp_path / "x.html")
+    assert not (tmp_path / "x.html").exists()
+
+
+# -- atomic writes -------------------------------------------------------------------------
+class _Exploding:
+    def to_html(self, **kwargs):
+        raise RuntimeError("boom while rendering")
+
+    def update_layout(self, **kwargs):
+        return self
+
+
+def test_failure_while_rendering_leaves_previous_file(tmp_path):
+    target = tmp_path / "page.html"
+    target.write_text("previous", encoding="utf-8")
+    page = dashboards.Page("t", "test")
+    page.section("A").figure("bad", "bad", _Exploding())
+    with pytest.raises(RuntimeError, match="boom"):
+        page.write(target)
+    assert target.read_text(encoding="utf-8") == "previous"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["page.html"]
+
+
+def test_failure_while_writing_leaves_no_partial_file(tmp_path, monkeypatch):
+    target = tmp_path / "page.html"
+    page = dashboards.Page("t", "test")
+    page.section("A").note("hello")
+
+    def broken_fsync(fd):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(os, "fsync", broken_fsync)
+    with pytest.raises(OSError, match="disk full"):
+        page.write(target)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_duplicate_figure_keys_are_refused():
+    import plotly.graph_objects as go
+
+    page = dashboards.Page("t", "test")
+    page.section("A").figure("k", "one", go.Figure()).figure("k", "two", go.Figure())
+    with pytest.raises(ValueError, match="duplicate figure keys"):
+        page.render()
+
+
+# -- report pages from plain dicts ---------------------------------------------------------
+PARAMS = ["neck_width_mm", "neck_height_mm", "friction_coefficient"]
+
+
+def sobol_report() -> dict:
+    return {
+        "method": "sobol", "target": "instability_index", "parameters": PARAMS,
+        "S1": [0.55, 0.05, 0.30], "S1_conf": [0.04, 0.06, 0.03],
+        "ST": [0.62, 0.04, 0.38], "ST_conf": [0.05, 0.05, 0.04],
+        "index_keys": ["S1", "S1_conf", "ST", "ST_conf"], "rank_by": "ST",
+        "ranking": ["neck_width_mm", "friction_coefficient", "neck_height_mm"],
+        "not_distinguishable_from_0": ["neck_height_mm"],
+        "table": [{"rank": 1, "parameter": "neck_width_mm", "ST": 0.62}],
+        "settings": {"n": 1024, "seed": 0},
+        "diagnostics": {
+            "convergence": [
+                {"n": 512, "S1": [0.5, 0.1, 0.3], "ST": [0.6, 0.05, 0.4]},
+                {"n": 1024, "S1": [0.55, 0.05, 0.30], "ST": [0.62, 0.04, 0.38]},
+            ],
+            "converged": True, "max_change_last_doubling": 0.05,
+            "S2": [[None, 0.01, 0.07], [None, None, 0.0], [None, None, None]],
+        },
+    }
+
+
+def morris_report() -> dict:
+    return {
+        "method": "morris", "target": "instability_index", "parameters": PARAMS,
+        "mu_star": [1.2, 0.1, 0.8], "mu_star_conf": [0.2, 0.05, 0.1],
+        "sigma": [0.3, 0.05, 0.9], "mu": [-1.2, 0.0, 0.8],
+        "index_keys": ["mu_star", "mu_star_conf", "sigma", "mu"], "rank_by": "mu_star",
+        "ranking": ["neck_width_mm", "friction_coefficient", "neck_height_mm"],
+    }
+
+
+def test_sensitivity_page(tmp_path):
+    page = dashboards.sensitivity_page([sobol_report(), morris_report()])
+    figs = page.figures
+    assert set(figs) == {"sobol-instability-index-bars", "sobol-instability-index-convergence",
+                         "sobol-instability-index-s2", "morris-instability-index-mu-sigma"}
+    bars = figs["sobol-instability-index-bars"].data
+    assert [t.name for t in bars] == ["S1", "ST"]
+    # ranked order, with intervals
+    assert list(bars[1].x) == ["neck_width_mm", "friction_coefficient", "neck_height_mm"]
+    assert list(bars[1].y) == [0.62, 0.38, 0.04]
+    assert list(bars[1].error_y.array) == [0.05, 0.04, 0.05]
+    mor = figs["morris-instability-index-mu-sigma"].data[0]
+    assert list(mor.x) == [1.2, 0.1, 0.8] and list(mor.y) == [0.3, 0.05, 0.9]
+    out = page.write(tmp_path / "sens.html")
+    text, checker = check_html(out)
+    assert "Agreement of methods on instability_index" in text
+    assert "Not distinguishable from 0 by ST" in text
+
+
+def test_sensitivity_page_from_folder(tmp_path):
+    import json
+
+    reports = tmp_path / "study" / "reports"
+    reports.mkdir(parents=True)
+    (reports / "sensitivity-sobol-instability_index.json").write_text(json.dumps(sobol_report()))
+    out = dashboards.build_sensitivity_page(tmp_path / "study", tmp_path / "s.html")
+    _, checker = check_html(out)
+    assert "sobol-instability-index-bars" in figure_ids(checker)
+    with pytest.raises(StudyError, match="no sensitivity"):
+        dashboards.build_sensitivity_page(tmp_path, tmp_path / "none.html")
+
+
+def proposal_report() -> dict:
+    def entry(label, predicted, verified, quiet, rank):
+        return {"label": label, "parameters": {"neck_width_mm": 1.5, "neck_height_mm": 0.8},
+                "predicted": predicted, "predicted_mean": predicted - 0.5,
+                "verified": verified, "verified_quiet": quiet, "verified_feasible": True,
+                "rank": rank, "n_points": 6, "n_failed": 0, "n_unstable_points": 0,
+                "all_converged": True}
+
+    return {
+        "proposals": [entry("candidate-1", -2.0, -1.5, True, 1)],
+        "candidates": [entry("candidate-1", -2.0, -1.5, True, 1),
+                       entry("candidate-2", -1.0, 0.7, False, 2)],
+        "presets": [entry("baseline", 1.0, 2.0, False, 2), entry("NBM5", -0.5, -0.2, True, 1),
+                    entry("NBM1", 0.3, None, False, 3)],
+        "settings": {"target": "instability_index", "quiet_criterion": "max index < 0"},
+        "search": {"n_trials_complete": 4, "best_trial": 2},
+        "trials": [{"trial": i, "neck_width_mm": 0.5 + 0.3 * i, "neck_height_mm": 1.0,
+                    "objective": o, "feasible": True}
+                   for i, o in enumerate([3.0, 1.0, -2.0, 0.5])],
+    }
+
+
+def test_proposals_page(tmp_path):
+    page = dashboards.proposals_page(proposal_report())
+    figs = page.figures
+    assert set(figs) == {"history", "parallel", "predicted-verified", "presets-scale"}
+    best = figs["history"].data[1]
+    assert list(best.y) == [3.0, 1.0, -2.0, -2.0]  # best so far
+    par = figs["parallel"].data[0]
+    assert [d.label for d in par.dimensions] == ["neck_width_mm", "neck_height_mm",
+                                                 "objective"]
+    pv = {t.name: t for t in figs["predicted-verified"].data}
+    assert list(pv["preset"].text) == ["baseline", "NBM5", "NBM1"]
+    assert list(pv["preset"].marker.symbol) == ["square-open", "square", "square-open"]
+    assert math.isnan(pv["preset"].y[2])  # failed verification: no point, not a crash
+    out = page.write(tmp_path / "p.html")
+    check_html(out)
+
+
+def test_proposals_page_without_trials_says_so(tmp_path):
+    rep = proposal_report()
+    del rep["trials"]
+    page = dashboards.proposals_page(rep)
+    assert "history" not in page.figures
+    text = page.render()
+    assert "No optuna trials in the report" in text
+    with pytest.raises(StudyError, match="proposal report"):
+        dashboards.proposals_page({"foo": 1})
+
+
+def reconcile_report() -> dict:
+    return {
+        "verdict": "named",
+        "effect": {"name": "water_film", "strength": 0.4, "interval": [0.3, 0.5]},
+        "candidates": [
+            {"name": "water_film", "statistic": 25.0, "p_value": 1e-6, "held_out_error": 0.4},
+            {"name": "stribeck", "statistic": 3.0, "p_value": 0.04, "held_out_error": 1.2},
+        ],
+        "gap_before": {"rmse_hz": 2.4, "chi2_per_n": 9.0},
+        "gap_after": {"rmse_hz": 0.5, "chi2_per_n": 1.1},
+        "residuals": [
+            {"label": "dry 1.0 rad/s", "z_before": 0.3, "z_after": 0.1},
+            {"label": "wet 1.0 rad/s", "z_before": 4.1, "z_after": 0.4},
+        ],
+        "params_before": {"rubber_modulus_mpa": 5.0},
+        "params_after": {"rubber_modulus_mpa": 5.4},
+    }
+
+
+def test_reconcile_page(tmp_path):
+    page = dashboards.reconcile_page(reconcile_report())
+    figs = page.figures
+    assert set(figs) == {"gap", "residuals", "candidates"}
+    gap = figs["gap"].data
+    assert list(gap[0].y) == [2.4, 9.0] and list(gap[1].y) == [0.5, 1.1]
+    res = figs["residuals"].data
+    assert list(res[0].y) == [0.3, 4.1] and list(res[1].y) == [0.1, 0.4]
+    cand = figs["candidates"].data[0]
+    assert list(cand.marker.color) == ["#2f855a", "#718096"]  # the named effect highlighted
+    text, _ = check_html(page.write(tmp_path / "r.html"))
+    assert "water_film" in text and "rubber_modulus_mpa" in text
+
+
+def test_reconcile_page_minimal_report_lists_what_is_missing():
+    page = dashboards.reconcile_page({"verdict": "none", "effect": None})
+    assert page.figures == {}
+    text = page.render()
+    for missing in ("no gap_before", "no per-observation residuals", "no candidate effects"):
+        assert missing in text
+    alt = dashboards.reconcile_page({
+        "verdict": "unexplained",
+        "residuals_before": [{"label": "a", "z": 1.0}, {"label": "b", "z": -3.0}],
+        "residuals_after": [{"label": "b", "standardized": -1.0}],
+    })
+    tr = alt.figures["residuals"].data
+    assert list(tr[0].y) == [1.0, -3.0] and math.isnan(tr[1].y[0]) and tr[1].y[1] == -1.0
+
+
+def validation_report() -> dict:
+    rng = np.random.default_rng(0)
+    y = rng.normal(size=20)
+    mean = y + 0.1 * rng.normal(size=20)
+    std = np.full(20, 0.1)
+    return {"n_train": 20, "q2_holdout": 0.97, "q2_cv": 0.95, "coverage_95": 0.95,
+            "passed": True, "reasons": [], "notes": ["a note"],
+            "gates": {"q2_holdout_min": 0.9},
+            "confusion_matrix": {"accuracy": 0.95, "false_stable": 1},
+            "loo_residuals": {"per_point": {"y": y.tolist(), "mean": mean.tolist(),
+                                            "std": std.tolist(),
+                                            "standardized": ((y - mean) / std).tolist()}},
+            "hyperparameters": {"noise_fraction": 0.001}}
+
+
+def test_surrogate_page(tmp_path):
+    rep = validation_report()
+    page = dashboards.surrogate_page(rep)
+    figs = page.figures
+    assert set(figs) == {"loo", "residuals"}
+    loo = figs["loo"].data[0]
+    np.testing.assert_allclose(loo.x, rep["loo_residuals"]["per_point"]["y"])
+    np.testing.assert_allclose(loo.error_y.array, 1.96 * 0.1)
+    # the N(0, 1) overlay integrates to ~1 over [-4, 4]
+    dens = figs["residuals"].data[1]
+    assert np.trapezoid(dens.y, dens.x) == pytest.approx(1.0, abs=1e-3)
+    check_html(page.write(tmp_path / "g.html"))
+
+
+# -- surrogate slices and the whole-study page ---------------------------------------------
+class _PlaneModel:
+    """A stand-in surrogate with a known answer: mean = w - 1, P(unstable) = w / 2."""
+
+    target = "instability_index"
+
+    def predict(self, points):
+        import pandas as pd
+
+        w = points["neck_width_mm"].to_numpy(float)
+        return pd.DataFrame({"instability_index_mean": w - 1.0, "p_unstable": w / 2.0})
+
+
+def test_surrogate_slices_from_a_model():
+    space = toy_space()
+    page = dashboards.surrogate_page(validation_report(), model=_PlaneModel(), space=space,
+                                     n_grid=11)
+    fig = page.figures["slices"]
+    mean, prob = fig.data[0], fig.data[1]
+    np.testing.assert_allclose(mean.x, np.linspace(0.5, 2.0, 11))
+    np.testing.assert_allclose(mean.y, np.linspace(0.5, 1.5, 11))
+    z = np.asarray(mean.z)
+    assert z.shape == (11, 11)
+    np.testing.assert_allclose(z, np.tile(np.linspace(0.5, 2.0, 11) - 1.0, (11, 1)))
+    np.testing.assert_allclose(np.asarray(prob.z), np.tile(np.linspace(0.25, 1.0, 11),
+                                                           (11, 1)))
+    assert "friction_coefficient = 0.7" in page.render()
+
+
+def test_whole_study_page_with_fitted_surrogate(study_dir, tmp_path):
+    import json
+    import shutil
+
+    from surrogate.study import fit_study
+
+    copy = tmp_path / "study"
+    shutil.copytree(study_dir, copy)
+    surrogate, _ = fit_study(copy, n_restarts=0, seed=0)
+    (copy / "reports").mkdir()
+    (copy / "reports" / "sensitivity-sobol-instability_index.json").write_text(
+        json.dumps(sobol_report()))
+    out = dashboards.build_study_page(copy, tmp_path / "study.html")
+    text, checker = check_html(out)
+    ids = figure_ids(checker)
+    assert {"stability-index", "surrogate-loo", "surrogate-slices",
+            "sensitivity-sobol-instability-index-bars"} <= ids
+    assert "No design-proposal report" in text and "No reconciliation report" in text
+    # the slice is the saved model's prediction on the grid
+    page = dashboards.study_page(copy)
+    fig = page.figures["surrogate-slices"]
+    import pandas as pd
+
+    x, y = fig.data[0].x[3], fig.data[0].y[5]
+    point = pd.DataFrame({"neck_width_mm": [x], "neck_height_mm": [y],
+                          "friction_coefficient": [0.7]})
+    expected = surrogate.predict(point)["instability_index_mean"].iloc[0]
+    assert np.asarray(fig.data[0].z)[5, 3] == pytest.approx(expected, rel=1e-9, abs=1e-12)
+    n_ok = int((doe.open_study(copy).results()["status"] == "ok").sum())
+    assert len(fig.data[-1].x) == n_ok  # training points drawn
+
+
+def toy5(*, neck_width_mm: float, neck_height_mm: float, shoulder_edge_mm: float,
+         friction_coefficient: float, arm_force_n: float) -> dict:
+    """The toy margin over the five wiper parameters (failures included)."""
+    out = toy(neck_width_mm=neck_width_mm, neck_height_mm=neck_height_mm,
+              friction_coefficient=friction_coefficient)
+    out["instability_index"] -= 0.5 * shoulder_edge_mm - 0.01 * arm_force_n
+    return out
+
+
+def test_page_of_500_points_in_five_parameters_weighs_under_10_mb(tmp_path):
+    space = ParameterSpace.from_dict({"parameters": {
+        "neck_width_mm": {"bounds": [0.5, 2.0]}, "neck_height_mm": {"bounds": [0.5, 1.5]},
+        "shoulder_edge_mm": {"bounds": [0.0, 0.4]},
+        "friction_coefficient": {"bounds": [0.2, 1.2]}, "arm_force_n": {"bounds": [6, 18]}}})
+    path = tmp_path / "s500"
+    design = doe.design_lhs(space, 500, seed=2, optimization=None)
+    doe.run_sweep(space, design, toy5, path, backend="serial", jobs=1, progress=False,
+                  evaluator="tests:toy5")
+    page = dashboards.sweep_page(path)
+    assert len(page.figures["stability-index"].data) == 2 * 10  # all 10 pairs
+    out = page.write(tmp_path / "s500.html")
+    size_mb = out.stat().st_size / 1e6
+    assert size_mb < 10, f"{size_mb:.1f} MB"
+    print(f"500-point page: {size_mb:.2f} MB")

@@ -1,0 +1,144 @@
+"""The wiper pipeline: preload, assembly, complex modes, the flat record, the CLI."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from chatter import InvalidParameter
+from fem.blade import blade_section
+from fem.parameters import preset
+from fem.pipeline import analyze, evaluate, modal_analysis
+from fem.preload import solve_preload
+
+
+@pytest.fixture(scope="module")
+def coarse_section():
+    return blade_section(preset("baseline"), "coarse")
+
+
+def test_frictionless_preload_is_symmetric_and_balanced(coarse_section):
+    pre = solve_preload(coarse_section, 10 / 0.6, 0.0)
+    assert pre.converged
+    assert pre.contact_force_n_m.sum() == pytest.approx(10 / 0.6, rel=1e-6)
+    assert abs(pre.attack_angle_deg) < 0.5
+
+
+def test_friction_leans_the_lip_and_the_return_stroke_reverses_it(coarse_section):
+    fwd = solve_preload(coarse_section, 10 / 0.6, 0.5, sliding_sign=1)
+    back = solve_preload(coarse_section, 10 / 0.6, 0.5, sliding_sign=-1)
+    assert fwd.converged and back.converged
+    assert fwd.attack_angle_deg > 2.0
+    assert back.attack_angle_deg == pytest.approx(-fwd.attack_angle_deg, abs=0.2)
+
+
+def test_preload_insensitive_to_penalty_over_a_decade(coarse_section):
+    a = solve_preload(coarse_section, 10 / 0.6, 0.5, penalty_factor=3.0)
+    b = solve_preload(coarse_section, 10 / 0.6, 0.5, penalty_factor=30.0)
+    assert a.attack_angle_deg == pytest.approx(b.attack_angle_deg, rel=0.05)
+
+
+@pytest.fixture(scope="module")
+def coarse_modal():
+    return modal_analysis("baseline", "coarse")
+
+
+def test_modal_analysis_has_the_low_assembly_modes(coarse_modal):
+    r = coarse_modal
+    assert set(r["components"]) == {"rubber_blade", "primary_lever", "levers", "windscreen"}
+    asm = np.array(r["assembly_hz"])
+    assert np.all(np.diff(asm) >= 0)
+    assert np.sum((asm >= 10) & (asm <= 100)) >= 3  # the 10-100 Hz assembly modes exist
+    assert r["components"]["windscreen"][0] == pytest.approx(219.0, rel=1e-6)
+    assert r["components"]["primary_lever"][0] == pytest.approx(247.0, rel=0.02)
+    assert r["components"]["levers"][0] == pytest.approx(723.0, rel=0.02)
+
+
+def test_validation_table_against_measurements(coarse_modal):
+    from fem.validation import validation_table
+
+    rows = validation_table(coarse_modal)
+    by = {(r["component"], r["mode"]): r for r in rows}
+    assert len(rows) == 9
+    # the symmetric-mode pairing of the blade is within 10 % (the consecutive one is not:
+    # reported in the model card as an open question)
+    for m in (1, 2, 3):
+        assert abs(by[("rubber_blade", m)]["symmetric_pairing_error_pct"]) < 10
+
+
+def test_evaluate_is_deterministic_and_flat():
+    p = {"fidelity": "coarse", "friction_coefficient": 0.6}
+    a, b = evaluate(p), evaluate(**p)
+    for k in ("instability_index", "unstable_count", "dominant_frequency_hz", "attack_angle_deg"):
+        assert a[k] == b[k]
+    assert all(not isinstance(v, dict | list) for v in a.values())
+    json.dumps(a)
+
+
+def test_unknown_parameter_is_refused():
+    with pytest.raises(InvalidParameter, match="neck_widht_mm"):
+        evaluate(neck_widht_mm=1.0)
+
+
+def test_mode_coupling_emerges_with_friction():
+    """mu = 0: every mode damped. Large mu: two modes approach, merge, one turns unstable."""
+    base = {"fidelity": "coarse", "friction_slope_s_m": 0.0, "transverse_damping": False}
+    r0 = analyze(base, friction_coefficient=0.0)
+    assert r0["unstable_count"] == 0 and r0["instability_index"] < 0
+    r1 = analyze(base, friction_coefficient=1.5)
+    assert r1["unstable_count"] >= 1
+    f_uns = r1["dominant_frequency_hz"]
+    # a mode-coupling (flutter) pair: at the unstable frequency the roots come as a merged pair
+    # (the stable partner sits close by with a real part of about the opposite sign)
+    near = [m for m in r1["modes"] if abs(m["frequency_hz"] - f_uns) < 0.3 * f_uns]
+    assert any(m["real_part"] < 0 for m in near)
+    # frequencies of the two modes adjacent to the coupling approach as mu grows
+    def gap(res):
+        f = np.array([m["frequency_hz"] for m in res["modes"]])
+        i = int(np.argmin(np.abs(f - f_uns)))
+        return np.min(np.abs(np.delete(f, i) - f[i]))
+
+    r_half = analyze(base, friction_coefficient=0.75)
+    assert gap(r_half) <= gap(r0) + 1e-9
+
+
+def test_projection_matches_full_unsymmetric_solve():
+    """Every unstable root within 0.5 % in frequency; the chatter mode (~11.5 Hz) and the
+    dominant one within 5 % in real part. Known gap (model card): the 77 Hz root's real part
+    is 9 % low with the default basis."""
+    res = analyze(fidelity="coarse", verify=True)
+    assert res["unstable_count"] >= 2
+    ver = res["verification"]
+    for v in ver:
+        assert abs(v["frequency_hz_projected"] / v["frequency_hz_full"] - 1) < 0.005
+    chatter = min(ver, key=lambda v: v["frequency_hz_full"])
+    dominant = max(ver, key=lambda v: v["real_part_full"])
+    for v in (chatter, dominant):
+        assert abs(v["real_part_projected"] / v["real_part_full"] - 1) < 0.05
+
+
+@pytest.mark.parametrize(
+    "argv, field",
+    [
+        (["modes", "--neck-width-mm", "-1"], "neck_width_mm"),
+        (["modes", "--neck-width-mm", "2.9"], "neck_width_mm"),
+        (["modes", "--design", "NBM9"], "design"),
+        (["modes", "--fidelity", "ultra"], "fidelity"),
+        (["modes", "--neck-height-mm", "abc"], "neck_height_mm"),
+        (["analyze", "--friction-coefficient", "-0.1"], "friction_coefficient"),
+        (["analyze", "--arm-force-n", "0"], "arm_force_n"),
+        (["analyze", "--glass", "icy"], "glass"),
+        (["analyze", "--band-high-hz", "0"], "band_high_hz"),
+    ],
+)
+def test_cli_bad_input_exits_2_with_one_line(argv, field):
+    p = subprocess.run([sys.executable, "-m", "studies", *argv], capture_output=True, text=True,
+                       timeout=120)
+    assert p.returncode == 2, p.stderr
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and field in lines[0] and "Traceback" not in p.stderr
+    assert p.stdout == ""
