@@ -12,8 +12,10 @@ reference).
 
 The reference report gives the neck (1 mm × 1 mm baseline) but not the rest of the profile;
 the fixed dimensions below are typical of passenger-car uni-blades and are recorded in the
-model card as assumptions. The vertebra thickness is the one calibrated dimension (on the
-rubber blade's free-free modal test).
+model card as assumptions. The vertebra thickness (0.9 mm) was chosen in the first session so
+that the blade's centre-symmetric vertical bending modes 3/5/7 fall on the measured
+61/153/286 Hz: a fit under a pairing hypothesis the model card discusses, not a confirmed
+calibration.
 """
 
 from __future__ import annotations
@@ -22,7 +24,10 @@ from dataclasses import dataclass, field
 
 from fem.parameters import BladeDesign
 
-#: Lip length from tip to shoulder (mm).
+#: Lip length from tip to shoulder (mm). A first choice of 4.0 mm with a 0.3 mm tip put the lip
+#: at 65 % of its Euler buckling load under the 17 N/m line load (the preload then crawled
+#: through thousands of Newton steps); 2.5 mm with a 0.5 mm tip is a typical profile and
+#: well-posed (model card).
 LIP_LENGTH_MM = 2.5
 #: Lip width at the tip and at the root (mm).
 LIP_TIP_WIDTH_MM = 0.5

@@ -65,6 +65,7 @@ class Preload:
     attack_angle_deg: float
     line_load_n_m: float
     converged: bool
+    load_fraction: float
     newton_iterations: int
 
     @property
@@ -148,13 +149,17 @@ def solve_preload(
     n_load_steps: int = 4,
     tol: float = 1e-7,
     max_newton: int = 40,
+    max_total_newton: int = 800,
 ) -> Preload:
     """Press the section onto the glass with ``line_load_n_m`` (N per m of blade) and slide it.
 
     Force control: the vertebrae's vertical DOFs are tied to one unknown drop ``d`` on which
     the line load acts, so one Newton system carries the section and the load. The load and
     the friction are ramped in ``n_load_steps`` steps; each Newton step is damped by
-    backtracking (halving) until no element inverts and the residual decreases.
+    backtracking (halving) until no element inverts and the residual decreases. A failed step
+    is halved; after ``max_total_newton`` iterations, or below 1/512 of the load, the solve stops
+    with ``converged = False`` and the state of the last converged load fraction
+    (``load_fraction``): the record says so and sweeps can filter on it.
     """
     if not line_load_n_m > 0:
         raise InvalidParameter(f"arm_force_n: must be > 0, got line load {line_load_n_m:g} N/m")
@@ -243,9 +248,10 @@ def solve_preload(
             dlam = min(2 * dlam, 1.0 - lam_done) if its < 8 else dlam
         else:
             dlam /= 2
-            if dlam < 1.0 / 512:
-                converged = False
-                break
+        if dlam < 1.0 / 512 or total >= max_total_newton:
+            # give up: the state is that of the last converged load fraction, flagged
+            converged = lam_done >= 1.0 - 1e-12
+            break
     return Preload(
         u=u,
         tangent=A,
@@ -258,6 +264,7 @@ def solve_preload(
         attack_angle_deg=_attack_angle_deg(smesh, u, basis),
         line_load_n_m=float(line_load_n_m),
         converged=bool(converged),
+        load_fraction=float(lam_done),
         newton_iterations=total,
     )
 

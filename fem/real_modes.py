@@ -200,20 +200,11 @@ def rigid_body_count(
 
 
 def _as_square(name: str, a, n: int | None = None):
-    if sp.issparse(a):
-        if a.dtype.kind == "c":
-            raise InvalidParameter(f"{name}: expected a real matrix, got dtype {a.dtype}")
-        a = sp.csc_matrix(a, dtype=float)
-    else:
-        a = np.asarray(a)
-        if a.dtype.kind not in "fiu":
-            raise InvalidParameter(f"{name}: expected a real matrix, got dtype {a.dtype}")
-        a = a.astype(float)
-    if a.ndim != 2 or a.shape[0] != a.shape[1]:
-        raise InvalidParameter(f"{name}: expected a square matrix, got shape {a.shape}")
-    if n is not None and a.shape[0] != n:
-        raise InvalidParameter(f"{name}: expected shape ({n}, {n}), got {a.shape}")
-    return a
+    """Real square matrix (sparse as CSC), of size n if given: ``fem.cea``'s validator."""
+    from fem.cea import _as_matrix
+
+    a = _as_matrix(name, a, n)
+    return a.tocsc() if sp.issparse(a) else a
 
 
 def _asymmetry(a) -> float:

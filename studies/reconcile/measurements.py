@@ -54,6 +54,7 @@ import numpy as np
 import pandas as pd
 
 from chatter import InvalidParameter, StudyError
+from fem.parameters import PRESETS
 
 __all__ = [
     "CONDITION_COLUMNS",
@@ -89,15 +90,10 @@ SCHEMA_COLUMNS = CONDITION_COLUMNS + (
     "group",
 )
 
-#: Geometry of the reference designs (blade_designs.csv). NBM5's shoulder edge is given there
-#: only as present; 0.25 mm is a PLACEHOLDER until the FE model fixes the edge dimension.
+#: Geometry of the reference designs: ``fem.parameters.PRESETS`` (NBM5's edge size is the
+#: model card's assumption, the reference gives it only as present).
 DESIGN_PRESETS: Mapping[str, Mapping[str, float]] = {
-    "baseline": {"neck_width_mm": 1.0, "neck_height_mm": 1.0, "shoulder_edge_mm": 0.0},
-    "NBM1": {"neck_width_mm": 2.0, "neck_height_mm": 1.0, "shoulder_edge_mm": 0.0},
-    "NBM2": {"neck_width_mm": 0.5, "neck_height_mm": 1.0, "shoulder_edge_mm": 0.0},
-    "NBM3": {"neck_width_mm": 1.0, "neck_height_mm": 0.5, "shoulder_edge_mm": 0.0},
-    "NBM4": {"neck_width_mm": 1.0, "neck_height_mm": 1.5, "shoulder_edge_mm": 0.0},
-    "NBM5": {"neck_width_mm": 1.0, "neck_height_mm": 0.5, "shoulder_edge_mm": 0.25},
+    name: d.to_dict() for name, d in PRESETS.items()
 }
 
 _RANGES = {
