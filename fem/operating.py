@@ -42,7 +42,7 @@ class OperatingPoint:
     transverse_damping: bool = True
     band_low_hz: float = 0.0
     band_high_hz: float = 500.0
-    penalty_factor: float = 10.0
+    penalty_factor: float = 300.0
 
     def __post_init__(self) -> None:
         if self.glass not in GLASS_FRICTION:
@@ -73,7 +73,7 @@ class OperatingPoint:
             raise InvalidParameter(
                 f"band_high_hz: must exceed band_low_hz ({lo:g} Hz), got {hi:g}: the band is empty"
             )
-        check_range("penalty_factor", self.penalty_factor, 0.1, 1000.0)
+        check_range("penalty_factor", self.penalty_factor, 1.0, 10000.0)
         if not isinstance(self.transverse_damping, bool):
             raise InvalidParameter("transverse_damping: expected true or false")
 

@@ -42,11 +42,13 @@ from fem.section import _gradients, _scatter, assemble_section, section_basis
 from fem.section_mesh import STEEL, SectionMesh
 
 #: Contact penalty: pressure per unit penetration is ``PENALTY_FACTOR * E_rubber /
-#: PENALTY_LENGTH_M`` (ten times the stiffness of a rubber layer as thick as the lip tip is
-#: wide, ABAQUS's rule of thumb), times each contact point's tributary length. It is
-#: mesh-independent, so fidelities share it. Results are insensitive to it over a decade
-#: (test_fem_preload and the CEA penalty test, factor 3 to 30).
-PENALTY_FACTOR = 10.0
+#: PENALTY_LENGTH_M`` (300 times the stiffness of a rubber layer as thick as the lip tip is
+#: wide), times each contact point's tributary length; mesh-independent, so fidelities share
+#: it. Chosen by convergence (model card): at default fidelity the baseline's instability
+#: index is 20 / 122 / 189 / 215 / 225 1/s for factors 10 / 30 / 100 / 300 / 1000 (a 278 Hz
+#: contact mode that needs a stiff contact), while the modes below 100 Hz do not move; the
+#: coarse test checks 100 against 1000.
+PENALTY_FACTOR = 300.0
 PENALTY_LENGTH_M = 0.3e-3
 
 
@@ -68,9 +70,12 @@ class Preload:
     load_fraction: float
     newton_iterations: int
 
+    contact_zone_mm: tuple[float, float] = (0.0, 0.0)
+
     @property
     def contact_width_mm(self) -> float:
-        return float(self.contact_dofs_z.size)
+        """Lateral extent of the contact zone (0 for contact at a single point or corner)."""
+        return float(self.contact_zone_mm[1] - self.contact_zone_mm[0])
 
 
 def neo_hookean(F: np.ndarray, lam: np.ndarray, mu: np.ndarray):
@@ -265,6 +270,7 @@ def solve_preload(
         line_load_n_m=float(line_load_n_m),
         converged=bool(converged),
         load_fraction=float(lam_done),
+        contact_zone_mm=_contact_zone_mm(basis, u, ty[N > 1e-3 * N.max()]),
         newton_iterations=total,
     )
 
@@ -328,6 +334,14 @@ def _newton(residual, T, u0, mu_f, load, tol, max_newton, gaps):
                 return False, None, it
         u, out = trial, out1
     return np.linalg.norm(out[0]) <= tol, (u, out), max_newton
+
+
+def _contact_zone_mm(basis, u: np.ndarray, dofs_y: np.ndarray) -> tuple[float, float]:
+    """Deformed lateral positions (mm) of the first and last point in contact."""
+    if dofs_y.size == 0:
+        return (0.0, 0.0)
+    y = (basis.doflocs[0, dofs_y] + u[dofs_y]) * 1e3
+    return (float(y.min()), float(y.max()))
 
 
 def contact_points(smesh: SectionMesh, basis) -> tuple[np.ndarray, ...]:

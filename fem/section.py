@@ -84,7 +84,7 @@ def _gradients(basis: skfem.CellBasis) -> tuple[np.ndarray, np.ndarray]:
     for a in range(nloc):
         f = basis.basis[a][0]
         B0[:, :, a, :, 1:] = np.moveaxis(f.grad, (0, 1), (2, 3))  # (3, 2, ne, nq)
-        N[:, :, a, :] = np.moveaxis(f.value, 0, 2)
+        N[:, :, a, :] = np.moveaxis(np.asarray(f), 0, 2)
     return B0.reshape(ne, nq, nloc, 9), N
 
 

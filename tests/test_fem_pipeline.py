@@ -142,3 +142,26 @@ def test_cli_bad_input_exits_2_with_one_line(argv, field):
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and field in lines[0] and "Traceback" not in p.stderr
     assert p.stdout == ""
+
+
+def test_cea_insensitive_to_contact_penalty_over_a_decade():
+    p = {"fidelity": "coarse", "friction_coefficient": 0.6}
+    lo, hi = analyze(p, penalty_factor=100.0), analyze(p, penalty_factor=1000.0)
+    f_lo = sorted(m["frequency_hz"] for m in lo["modes"] if m["unstable"])
+    f_hi = sorted(m["frequency_hz"] for m in hi["modes"] if m["unstable"])
+    assert f_lo and len(f_lo) == len(f_hi)
+    np.testing.assert_allclose(f_lo, f_hi, rtol=0.02)
+    assert lo["instability_index"] == pytest.approx(hi["instability_index"], rel=0.10)
+
+
+def test_mu_sweep_cli_writes_loci(tmp_path):
+    csv = tmp_path / "loci.csv"
+    p = subprocess.run(
+        [sys.executable, "-m", "studies", "analyze", "--fidelity", "coarse", "--mu-sweep",
+         "0:0.6:2", "--csv", str(csv)], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    out = json.loads(p.stdout)
+    assert out["friction_coefficients"] == [0.0, 0.6]
+    lines = csv.read_text().splitlines()
+    assert lines[0].startswith("friction_coefficient,mode,frequency_hz")
+    assert len(lines) == 1 + len(out["loci"])

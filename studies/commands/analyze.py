@@ -34,7 +34,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--band-high-hz", type=number("band_high_hz"), default=None,
                    help="upper end of the frequency band, Hz (default 500)")
     g.add_argument("--penalty-factor", type=number("penalty_factor"), default=None,
-                   help="contact penalty factor, 0.1 to 1000 (default 10)")
+                   help="contact penalty factor, 1 to 10000 (default 300)")
     parser.add_argument("--verify", action="store_true",
                         help="check each unstable root with a full unsymmetric solve")
     parser.add_argument("--mu-sweep", default=None, metavar="LO:HI:N",

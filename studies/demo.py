@@ -1,0 +1,428 @@
+"""The end-to-end demo: sweep, surrogate, sensitivity, proposals and the dashboard, in minutes.
+
+``chatter demo`` is the platform's main command: on a small space (``doe/examples/
+demo_wiper.toml``: neck width x neck height x friction at the baseline operating point,
+coarse FE fidelity) it runs every layer once, in the order an engineer would, and writes one
+study directory that holds all of it:
+
+1. **sweep** - a seeded optimised Latin hypercube through :func:`doe.run_sweep` (2 processes,
+   per-point time limit), with ``resume=True``: rerunning the same command continues an
+   interrupted sweep (only missing or failed points run) instead of starting over;
+2. **surrogate** - :func:`surrogate.fit_study` (GP of the instability index, validated,
+   stored under ``surrogates/`` where the dashboard finds it);
+3. **sensitivity** - Sobol' indices of that same surrogate
+   (:func:`studies.sensitivity.sensitivity_study`) *if it passed its validation gate*; a
+   surrogate that failed is not analysed (its indices would be those of its errors): the
+   given-data delta indices of the sweep's own points are computed instead, and the summary
+   says why;
+4. **proposals** - :func:`studies.proposals.propose_study` (optuna on the surrogate, every
+   candidate and preset verified by the evaluator). When the gate failed the search still
+   runs (``force``, recorded in the report) because nothing is *proposed* unless the FE
+   model verifies it quiet; the summary says the search ran on an unvalidated surrogate;
+5. **dashboard** - :func:`dashboards.build_study_page` into ``DIR/dashboard.html``.
+
+A stage that cannot run (too few good points, a failed fit, plotly missing) is recorded with
+its reason and the later stages run on what exists; bad input (a negative ``n``, a folder
+holding another study) raises :class:`chatter.InvalidParameter` / :class:`chatter.StudyError`
+before anything is computed. The summary is returned and written to ``DIR/reports/demo.json``.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import time
+from collections.abc import Callable, Mapping
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from chatter import ChatterError, InvalidParameter, StudyError
+from chatter.atomic import atomic_write_json
+
+__all__ = [
+    "DEFAULT_N",
+    "DEFAULT_SPACE_FILE",
+    "STAGES",
+    "default_space_path",
+    "run_demo",
+]
+
+log = logging.getLogger(__name__)
+
+#: The demo's space, shipped with ``doe`` (package data).
+DEFAULT_SPACE_FILE = "demo_wiper.toml"
+#: Sweep size: 32 coarse FE points take about 2 minutes on 2 cores (docs/demo.md); 30 is the
+#: least the fallback given-data sensitivity accepts for three inputs (10 per input).
+DEFAULT_N = 32
+#: A point taking longer is recorded as failed (PointTimeout) so one slow preload cannot hold
+#: the demo; coarse points take 1-20 s, the slowest corners a minute or more.
+DEFAULT_TIMEOUT_S = 90.0
+DEFAULT_TRIALS = 48
+DEFAULT_TOP_K = 3
+#: Operating grid of the proposals: the two ends of each operating range (the extremes are
+#: where chatter is worst), which halves the verification runs against 3 levels.
+DEFAULT_LEVELS = 2
+DEFAULT_SOBOL_N = 2**12
+TARGET = "instability_index"
+DASHBOARD_FILE = "dashboard.html"
+SUMMARY_FILE = Path("reports") / "demo.json"
+STAGES = ("sweep", "surrogate", "sensitivity", "proposals", "dashboard")
+
+# What a stage may fail with and still be reported rather than stop the demo: our errors,
+# numerical failures (LinAlgError is a ValueError), a missing optional extra.
+_STAGE_ERRORS = (ChatterError, ValueError, ArithmeticError, RuntimeError, ImportError)
+
+
+def default_space_path() -> Path:
+    """``doe/examples/demo_wiper.toml`` as installed (package data of ``doe``)."""
+    return Path(str(resources.files("doe") / "examples" / DEFAULT_SPACE_FILE))
+
+
+def _check_int(name: str, value: Any, low: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < low:
+        raise InvalidParameter(f"{name}: expected an integer >= {low}, got {value!r}")
+    return int(value)
+
+
+def _one_line(exc: BaseException) -> str:
+    return f"{type(exc).__name__}: {' '.join(str(exc).split())}"
+
+
+class _Stages:
+    """Runs the stages in order, timing each and recording ``ok``/``skipped``/``failed``."""
+
+    def __init__(self, on_stage: Callable[[str, Mapping[str, Any]], None] | None) -> None:
+        self.records: dict[str, dict[str, Any]] = {}
+        self.on_stage = on_stage
+
+    def run(self, name: str, fn: Callable[[], dict[str, Any]]) -> dict[str, Any]:
+        t0 = time.monotonic()
+        try:
+            rec = {"status": "ok", **fn()}
+        except _STAGE_ERRORS as exc:
+            log.warning("demo stage %s failed: %s", name, _one_line(exc))
+            log.debug("demo stage %s", name, exc_info=True)
+            rec = {"status": "failed", "reason": _one_line(exc)}
+        rec["elapsed_s"] = round(time.monotonic() - t0, 3)
+        return self._record(name, rec)
+
+    def skip(self, name: str, reason: str) -> dict[str, Any]:
+        return self._record(name, {"status": "skipped", "reason": reason, "elapsed_s": 0.0})
+
+    def _record(self, name: str, rec: dict[str, Any]) -> dict[str, Any]:
+        self.records[name] = rec
+        if self.on_stage is not None:
+            self.on_stage(name, rec)
+        return rec
+
+
+def run_demo(
+    out_dir: str | os.PathLike,
+    *,
+    n: int = DEFAULT_N,
+    seed: int = 0,
+    jobs: int = 2,
+    space: Any = None,
+    evaluator: str | Callable[..., Any] | None = None,
+    backend: str = "loky",
+    timeout_s: float | None = DEFAULT_TIMEOUT_S,
+    n_trials: int = DEFAULT_TRIALS,
+    top_k: int = DEFAULT_TOP_K,
+    levels: int = DEFAULT_LEVELS,
+    sobol_n: int = DEFAULT_SOBOL_N,
+    presets: Mapping[str, Mapping[str, float]] | None = None,
+    progress: bool = False,
+    on_stage: Callable[[str, Mapping[str, Any]], None] | None = None,
+) -> dict[str, Any]:
+    """Run the whole platform once into the study directory ``out_dir``; return the summary.
+
+    ``space``: a space file or a ``doe.ParameterSpace`` (default: the shipped demo space).
+    ``evaluator``: ``"MODULE:FUNCTION"`` or a callable (default: the space's, else
+    ``fem:evaluate``, imported only when needed); a callable that is not importable by name
+    needs ``backend="serial"``. ``presets``: the named designs verified next to the
+    proposals (default: baseline and NBM1..NBM5). ``on_stage(name, record)`` is called as
+    each stage ends (the CLI prints progress with it). Same inputs and seed give the same
+    design, surrogate, indices and optuna trials.
+    """
+    import doe
+
+    n = _check_int("n", n, 1)
+    seed = _check_int("seed", seed, 0)
+    jobs = _check_int("jobs", jobs, 1)
+    n_trials = _check_int("n_trials", n_trials, 1)
+    top_k = _check_int("top_k", top_k, 1)
+    levels = _check_int("levels", levels, 2)
+    sobol_n = _check_int("sobol_n", sobol_n, 2)
+    if sobol_n & (sobol_n - 1):
+        raise InvalidParameter(f"sobol_n: expected a power of two, got {sobol_n}")
+    if timeout_s is not None and not (math.isfinite(timeout_s) and timeout_s > 0):
+        raise InvalidParameter(f"timeout_s: expected a positive number or None, got {timeout_s}")
+
+    if space is None:
+        space = default_space_path()
+    if not isinstance(space, doe.ParameterSpace):
+        space = doe.load_space(space)
+    spec, evaluate = _evaluator(evaluator, space)
+    out = Path(out_dir)
+    _check_same_demo(out, n, seed)
+    design = doe.design_lhs(space, n, seed=seed)
+    t_start = time.monotonic()
+    stages = _Stages(on_stage)
+
+    # 1. sweep (errors here are the caller's: another study in the folder, a bad evaluator)
+    t0 = time.monotonic()
+    study = doe.run_sweep(
+        space, design, evaluate, out, jobs=jobs, backend=backend, timeout_s=timeout_s,
+        seed=seed, resume=True, progress=progress, evaluator=spec,
+    )
+    sweep = stages._record("sweep", {"status": "ok", **_sweep_summary(study),
+                                     "elapsed_s": round(time.monotonic() - t0, 3)})
+
+    # 2. surrogate
+    fitted: dict[str, Any] = {}
+    if sweep["done"] == 0:
+        stages.skip("surrogate", "no point of the sweep finished successfully")
+    else:
+        stages.run("surrogate", lambda: _fit(out, seed, fitted))
+    model = fitted.get("model")
+    passed = bool(fitted.get("passed"))
+
+    # 3. sensitivity
+    if sweep["done"] == 0:
+        stages.skip("sensitivity", "no point of the sweep finished successfully")
+    else:
+        stages.run("sensitivity", lambda: _sensitivity(out, model, passed, seed, sobol_n,
+                                                       fitted.get("reasons")))
+
+    # 4. proposals
+    if model is None:
+        stages.skip("proposals", "no surrogate to search on (see the surrogate stage)")
+    else:
+        stages.run("proposals", lambda: _proposals(
+            out, model, passed, seed=seed, n_trials=n_trials, top_k=top_k, levels=levels,
+            evaluator=evaluator if callable(evaluator) else spec, jobs=jobs, backend=backend,
+            presets=presets,
+        ))
+
+    # 5. dashboard
+    stages.run("dashboard", lambda: _dashboard(out))
+
+    summary = {
+        "study": str(out.resolve()),
+        "dashboard": stages.records["dashboard"].get("path"),
+        "summary_file": str((out / SUMMARY_FILE).resolve()),
+        "settings": {
+            "n": n, "seed": seed, "jobs": jobs, "backend": backend, "evaluator": spec,
+            "space": space.name, "free": list(space.names), "fixed": dict(space.fixed),
+            "timeout_s": timeout_s, "n_trials": n_trials, "top_k": top_k, "levels": levels,
+            "sobol_n": sobol_n,
+        },
+        "stages": stages.records,
+        "wall_s": round(time.monotonic() - t_start, 3),
+    }
+    atomic_write_json(out / SUMMARY_FILE, summary)
+    return summary
+
+
+def _check_same_demo(out: Path, n: int, seed: int) -> None:
+    """A folder holding a study of another size or seed is refused in the demo's own terms
+    (the sweep runner would refuse it too, but naming sweep flags)."""
+    import doe
+
+    if not (out / "manifest.json").is_file():
+        return
+    quality = (doe.open_study(out).manifest.get("design") or {}).get("quality") or {}
+    stored = (quality.get("n"), quality.get("seed"))
+    if stored != (n, seed):
+        raise StudyError(
+            f"--out {out}: holds a study of n={stored[0]}, seed={stored[1]}, not n={n}, "
+            f"seed={seed}; rerun with --n {stored[0]} --seed {stored[1]} to continue it, or "
+            "choose another --out"
+        )
+
+
+def _evaluator(evaluator: Any, space: Any) -> tuple[str, Callable[..., Any]]:
+    """(spec recorded in the manifest, callable); strings are imported lazily by name."""
+    import doe
+    from studies.sensitivity import resolve_evaluator
+
+    if callable(evaluator):
+        return doe.evaluator_spec(evaluator), evaluator
+    spec = evaluator or space.evaluator or "fem:evaluate"
+    if spec == "fem":
+        spec = "fem:evaluate"
+    return spec, resolve_evaluator(spec)
+
+
+def _sweep_summary(study: Any) -> dict[str, Any]:
+    status = study.status()
+    res = study.results()
+    ok = res[res["status"].astype(str) == "ok"] if len(res) else res
+    out: dict[str, Any] = {
+        "path": str(study.path),
+        "total": int(status["total"]),
+        "done": int(status["done"]),
+        "failed": int(status["failed"]),
+        "pending": int(status["pending"]),
+    }
+    if len(ok) and TARGET in ok.columns:
+        y = ok[TARGET].astype(float)
+        out["n_unstable"] = int((y > 0).sum())
+        out["index_min"] = float(y.min())
+        out["index_max"] = float(y.max())
+    if len(ok) and "converged" in ok.columns:
+        out["n_not_converged"] = int((~ok["converged"].astype(bool)).sum())
+    if status["failed"]:
+        errors = res.loc[res["status"].astype(str) == "failed", "error"].astype(str)
+        out["errors"] = {k: int(v) for k, v in errors.str.split(":").str[0].value_counts()
+                         .items()}
+    if "elapsed_s" in ok.columns and len(ok):
+        out["point_s_median"] = float(ok["elapsed_s"].median())
+        out["point_s_max"] = float(ok["elapsed_s"].max())
+    return out
+
+
+def _fit(out: Path, seed: int, fitted: dict[str, Any]) -> dict[str, Any]:
+    """Fit and store the GP; keep an adapter with ``predict(X, return_std)`` and the verdict
+    for the sensitivity and proposal stages, so all three (and the page) use one model."""
+    import surrogate
+    from studies.sensitivity import StudySurrogate
+    from surrogate.study import model_path, validation_path
+
+    model, report = surrogate.fit_study(out, TARGET, seed=seed)
+    verdict = report.to_dict()
+    fitted["model"] = StudySurrogate(
+        model.encoder, model.model, target=TARGET, validation=verdict,
+        n_train=int(model.info["n_train"]),
+        n_dropped=int(model.info["n_rows"]) - int(model.info["n_used"]),
+    )
+    fitted["passed"] = bool(report.passed)
+    fitted["reasons"] = list(report.reasons)
+    keys = ("passed", "reasons", "q2_holdout", "q2_cv", "coverage_95",
+            "classification_accuracy")
+    return {
+        **{k: verdict.get(k) for k in keys},
+        "n_train": int(model.info["n_train"]),
+        "model_file": str(model_path(out, TARGET)),
+        "validation_file": str(validation_path(out, TARGET)),
+    }
+
+
+def _sensitivity(out: Path, model: Any, passed: bool, seed: int, sobol_n: int,
+                 reasons: list[str] | None) -> dict[str, Any]:
+    from studies.sensitivity import sensitivity_study
+
+    if model is not None and passed:
+        res = sensitivity_study(out, method="sobol", target=TARGET, n=sobol_n, seed=seed,
+                                model=model)
+        note = "Sobol' indices of the validated surrogate"
+    else:
+        why = ("the surrogate failed its validation gate (" + "; ".join(reasons or []) + ")"
+               if model is not None else "there is no surrogate")
+        res = sensitivity_study(out, method="delta", target=TARGET, seed=seed)
+        note = f"Sobol' skipped: {why}; delta indices of the sweep's own points instead"
+    key = res["rank_by"]
+    table = [
+        {"parameter": r["parameter"], key: r.get(key), f"{key}_conf": r.get(f"{key}_conf"),
+         "distinguishable_from_0": r.get(f"{key}_distinguishable_from_0")}
+        for r in res["table"]
+    ]
+    return {"method": res["method"], "note": note, "rank_by": key,
+            "ranking": list(res["ranking"]), "table": table,
+            "not_distinguishable_from_0": list(res["not_distinguishable_from_0"]),
+            "report": res["report"]}
+
+
+def _proposals(out: Path, model: Any, passed: bool, *, seed: int, n_trials: int, top_k: int,
+               levels: int, evaluator: Any, jobs: int, backend: str,
+               presets: Mapping[str, Mapping[str, float]] | None) -> dict[str, Any]:
+    import optuna
+
+    import doe
+    from studies.proposals import (
+        DEFAULT_PRESETS,
+        open_storage,
+        propose_study,
+        split_space,
+        trials_frame,
+        write_proposal_report,
+    )
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    space = doe.open_study(out).space
+    kept, left_out = _comparable_presets(DEFAULT_PRESETS if presets is None else presets,
+                                         space.fixed)
+    storage = out / "proposals" / "optuna.journal"
+    report = propose_study(
+        out, n_trials=n_trials, top_k=top_k, storage=str(storage), seed=seed, target=TARGET,
+        levels=levels, force=not passed, model=model, evaluator=evaluator, jobs=jobs,
+        backend=backend, presets=kept, write=False,
+    )
+    paths = write_proposal_report(report, out / "reports")
+    # The study page draws the optuna history from the report's "trials" records
+    # (docs/dashboards.md); propose_study does not store them, so add them here.
+    design_names = list(split_space(space)[0])
+    trials = trials_frame(optuna.load_study(study_name="proposals",
+                                            storage=open_storage(str(storage))), design_names)
+    atomic_write_json(paths["json"], {**report.to_dict(),
+                                      "trials": trials.to_dict(orient="records")})
+    best = report.proposals[0] if report.proposals else None
+    return {
+        "forced": not passed,
+        "note": ("searched on a surrogate that FAILED its validation gate (forced); only "
+                 "designs the model verifies quiet are proposed" if not passed else
+                 "searched on the validated surrogate; every candidate verified by the model"),
+        "n_trials": int(len(trials)),
+        "n_candidates": len(report.candidates),
+        "n_proposed": len(report.proposals),
+        "n_contradicted": sum(bool(c.get("contradicted")) for c in report.candidates),
+        "best": None if best is None else {k: best.get(k) for k in
+                                           ("label", "parameters", "predicted", "verified")},
+        "presets": {p["label"]: p.get("verified") for p in report.presets},
+        "presets_left_out": left_out,
+        "comparison": report.comparison.get("summary"),
+        "report": {k: str(v) for k, v in paths.items()},
+    }
+
+
+def _comparable_presets(
+    presets: Mapping[str, Mapping[str, float]], held: Mapping[str, Any]
+) -> tuple[dict[str, Mapping[str, float]], dict[str, str]]:
+    """Presets that keep the space's held values, and why the others are left out.
+
+    A preset that changes a held input (NBM5's shoulder edge where the demo holds it at 0)
+    cannot be scored by a surrogate that never saw that input vary: the encoder refuses it.
+    """
+    kept: dict[str, Mapping[str, float]] = {}
+    left_out: dict[str, str] = {}
+    for name, values in presets.items():
+        changed = {k: v for k, v in values.items() if k in held and v != held[k]}
+        if changed:
+            left_out[name] = "; ".join(
+                f"sets {k} = {v}, held at {held[k]} in this space" for k, v in changed.items())
+        else:
+            kept[name] = values
+    return kept, left_out
+
+
+def _dashboard(out: Path) -> dict[str, Any]:
+    """The whole-study page; if it cannot be built, the sweep page, with the reason."""
+    import dashboards
+
+    target = out / DASHBOARD_FILE
+    try:
+        path = dashboards.build_study_page(out, target)
+        page, reason = "study", None
+    except ChatterError as exc:
+        log.warning("study page failed (%s); writing the sweep page instead", _one_line(exc))
+        path = dashboards.build_sweep_page(out, target)
+        page, reason = "sweep", f"the study page failed ({_one_line(exc)}); sweep page only"
+    rec = {"path": str(Path(path).resolve()), "page": page,
+           "size_mb": round(Path(path).stat().st_size / 1e6, 2)}
+    if reason:
+        rec["reason"] = reason
+    return rec

@@ -1,0 +1,248 @@
+"""``chatter demo``: the whole platform on the demo space, with the toy model standing in for FE.
+
+The toy (``studies.proposals.toy``) is additive and quadratic, so the demo's numbers have
+closed forms: the Sobol' indices over the demo box, and the verified worst case of a proposal
+(the toy at the top of the friction range). One slow test runs the real FE pipeline.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+import doe
+from chatter import InvalidParameter, StudyError
+from studies.demo import STAGES, default_space_path, run_demo
+from studies.proposals import toy
+
+ROOT = Path(__file__).resolve().parents[1]
+CALLS = {"n": 0}
+
+
+def counting_toy(**params):
+    """The toy model, counting its calls (serial backend: same process)."""
+    CALLS["n"] += 1
+    return toy.evaluate(**params)
+
+
+def rough_index(**params):
+    """A target far rougher than 32 points can resolve: the surrogate must fail its gate."""
+    w, h = params["neck_width_mm"], params["neck_height_mm"]
+    mu = params["friction_coefficient"]
+    return {"instability_index": math.sin(40 * w) * math.cos(37 * h) + 0.1 * mu,
+            "converged": True}
+
+
+def always_fails(**params):
+    raise RuntimeError("solver diverged")
+
+
+def uniform_square_var(a: float, b: float, c: float, k: float) -> float:
+    """Var of k (x - c)^2 for x ~ U(a, b), from the moments of u = x - c ~ U(a - c, b - c)."""
+    lo, hi = a - c, b - c
+    m2 = (hi**3 - lo**3) / (3 * (hi - lo))
+    m4 = (hi**5 - lo**5) / (5 * (hi - lo))
+    return k**2 * (m4 - m2**2)
+
+
+def _bounds(name: str) -> tuple[float, float]:
+    p = next(p for p in doe.load_space(default_space_path()).free if p.name == name)
+    return float(p.low), float(p.high)
+
+
+@pytest.fixture(scope="module")
+def toy_demo(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo") / "study"
+    CALLS["n"] = 0
+    # no time limit: a limited point runs in a forked child, where the count is lost
+    summary = run_demo(out, n=32, seed=0, evaluator=counting_toy, backend="serial",
+                       timeout_s=None)
+    return out, summary, CALLS["n"]
+
+
+def test_every_stage_runs_on_the_toy(toy_demo):
+    out, summary, n_calls = toy_demo
+    stages = summary["stages"]
+    assert list(stages) == list(STAGES)
+    assert {s: r["status"] for s, r in stages.items()} == dict.fromkeys(STAGES, "ok")
+    assert stages["sweep"]["done"] == 32 and stages["sweep"]["failed"] == 0
+    assert stages["surrogate"]["passed"] is True
+    assert Path(stages["surrogate"]["model_file"]).is_file()
+    assert Path(out, "surrogates", "instability_index.validation.json").is_file()
+    stored = json.loads(Path(summary["summary_file"]).read_text())
+    assert stored["stages"]["proposals"]["n_proposed"] == stages["proposals"]["n_proposed"]
+    assert Path(summary["dashboard"]).is_file() and summary["dashboard"].endswith(".html")
+    # 32 sweep points + (3 candidates + 5 comparable presets) x 2 operating points
+    assert n_calls == 32 + (3 + 5) * 2
+
+
+def test_sobol_indices_match_the_closed_form(toy_demo):
+    _, summary, _ = toy_demo
+    sens = summary["stages"]["sensitivity"]
+    assert sens["method"] == "sobol"
+    # toy index = 0.5 mu + 3 (w - 1.6)^2 + 3 (h - 0.7)^2 + const: additive, so S1 = ST = V_i / V
+    var = {
+        "neck_width_mm": uniform_square_var(*_bounds("neck_width_mm"), 1.6, 3.0),
+        "neck_height_mm": uniform_square_var(*_bounds("neck_height_mm"), 0.7, 3.0),
+        "friction_coefficient": 0.25 * (lambda a, b: (b - a) ** 2 / 12)(
+            *_bounds("friction_coefficient")),
+    }
+    total = sum(var.values())
+    got = {r["parameter"]: r["ST"] for r in sens["table"]}
+    for name, v in var.items():
+        assert got[name] == pytest.approx(v / total, abs=0.02), name
+    assert sens["ranking"] == ["neck_width_mm", "neck_height_mm", "friction_coefficient"]
+
+
+def test_proposals_are_verified_against_the_closed_form(toy_demo):
+    out, summary, _ = toy_demo
+    prop = summary["stages"]["proposals"]
+    assert prop["forced"] is False and prop["n_proposed"] >= 1
+    report = json.loads(Path(out, "reports", "proposals.json").read_text())
+    mu_max = _bounds("friction_coefficient")[1]
+    for p in report["proposals"]:
+        w, h = p["parameters"]["neck_width_mm"], p["parameters"]["neck_height_mm"]
+        exact = toy.worst_case_index(w, h, friction_max=mu_max, arm_force_max_n=10.0)
+        assert p["verified"] == pytest.approx(exact, abs=1e-12)
+        assert p["verified"] < 0
+    best = report["proposals"][0]["verified"]
+    assert all(best < v for v in prop["presets"].values())
+    # NBM5 changes the held shoulder edge: left out, with the reason
+    assert set(prop["presets"]) == {"baseline", "NBM1", "NBM2", "NBM3", "NBM4"}
+    assert "shoulder_edge_mm" in prop["presets_left_out"]["NBM5"]
+    # the optuna history is in the report for the dashboard
+    assert len(report["trials"]) == prop["n_trials"] == 48
+
+
+def test_dashboard_is_the_full_study_page(toy_demo):
+    _, summary, _ = toy_demo
+    page = summary["stages"]["dashboard"]
+    assert page["page"] == "study", page.get("reason")
+    html = Path(summary["dashboard"]).read_text(encoding="utf-8")
+    for key in ("surrogate-slices", "sensitivity-sobol", "proposals-history"):
+        assert key in html
+
+
+def test_rerun_continues_without_recomputing(toy_demo):
+    out, first, _ = toy_demo
+    CALLS["n"] = 0
+    second = run_demo(out, n=32, seed=0, evaluator=counting_toy, backend="serial",
+                      timeout_s=None)
+    assert CALLS["n"] == 0  # sweep and verification sub-studies resumed, nothing re-run
+    for stage in ("sweep", "surrogate", "sensitivity"):
+        a = {k: v for k, v in first["stages"][stage].items() if k != "elapsed_s"}
+        b = {k: v for k, v in second["stages"][stage].items() if k != "elapsed_s"}
+        assert a == b, stage
+    assert second["stages"]["proposals"]["n_trials"] == 48  # the journal is reused, not grown
+    assert second["stages"]["proposals"]["best"] == first["stages"]["proposals"]["best"]
+
+
+def test_failed_gate_falls_back_to_given_data_and_forced_search(tmp_path):
+    summary = run_demo(tmp_path / "rough", n=32, seed=1, evaluator=rough_index,
+                       backend="serial", n_trials=12, top_k=1)
+    stages = summary["stages"]
+    assert stages["surrogate"]["status"] == "ok" and stages["surrogate"]["passed"] is False
+    assert stages["sensitivity"]["status"] == "ok"
+    assert stages["sensitivity"]["method"] == "delta"
+    assert "failed its validation gate" in stages["sensitivity"]["note"]
+    assert not (tmp_path / "rough" / "reports" / "sensitivity-sobol-instability_index.json"
+                ).exists()
+    assert stages["proposals"]["status"] == "ok" and stages["proposals"]["forced"] is True
+    report = json.loads((tmp_path / "rough" / "reports" / "proposals.json").read_text())
+    assert report["settings"]["gate"]["forced"] is True
+    assert stages["dashboard"]["status"] == "ok"
+
+
+def test_a_sweep_without_good_points_skips_the_analyses(tmp_path):
+    summary = run_demo(tmp_path / "bad", n=6, evaluator=always_fails, backend="serial")
+    stages = summary["stages"]
+    assert stages["sweep"]["done"] == 0 and stages["sweep"]["failed"] == 6
+    assert stages["sweep"]["errors"] == {"RuntimeError": 6}
+    for name in ("surrogate", "sensitivity", "proposals"):
+        assert stages[name]["status"] == "skipped" and stages[name]["reason"]
+    assert stages["dashboard"]["status"] == "ok"  # the page shows the failures
+
+
+def test_too_few_points_for_a_surrogate_is_reported_not_raised(tmp_path):
+    summary = run_demo(tmp_path / "few", n=5, evaluator=counting_toy, backend="serial")
+    stages = summary["stages"]
+    assert stages["surrogate"]["status"] == "failed"
+    assert "need at least" in stages["surrogate"]["reason"]
+    assert stages["sensitivity"]["status"] == "failed"  # delta needs 10 rows per input
+    assert stages["proposals"]["status"] == "skipped"
+    assert stages["dashboard"]["status"] == "ok"
+
+
+@pytest.mark.parametrize("kwargs, field", [
+    ({"n": 0}, "n"), ({"jobs": 0}, "jobs"), ({"sobol_n": 1000}, "sobol_n"),
+    ({"timeout_s": -1.0}, "timeout_s"), ({"levels": 1}, "levels"), ({"seed": -1}, "seed"),
+])
+def test_bad_input_is_refused_before_anything_runs(tmp_path, kwargs, field):
+    with pytest.raises(InvalidParameter, match=field):
+        run_demo(tmp_path / "x", evaluator=counting_toy, backend="serial", **kwargs)
+    assert not (tmp_path / "x").exists()
+
+
+def test_a_folder_with_another_demo_is_refused(toy_demo):
+    out, _, _ = toy_demo
+    with pytest.raises(StudyError, match="n=32, seed=0"):
+        run_demo(out, n=20, evaluator=counting_toy, backend="serial")
+
+
+def test_cli_runs_on_two_processes_and_prints_json(tmp_path):
+    out = tmp_path / "cli"
+    cmd = [sys.executable, "-m", "studies", "demo", "--out", str(out), "--n", "24",
+           "--evaluator", "studies.proposals.toy:evaluate", "--trials", "16", "--top", "2",
+           "--jobs", "2"]
+    proc = subprocess.run([*cmd, "--json"], capture_output=True, text=True, cwd=ROOT,
+                          timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads(proc.stdout)
+    assert summary["settings"]["jobs"] == 2 and summary["settings"]["backend"] == "loky"
+    assert Path(summary["dashboard"]).is_file()
+    runs = doe.open_study(out).manifest["runs"]
+    assert runs[-1]["jobs"] == 2 and runs[-1]["backend"] == "loky"
+    # text mode: says where the dashboard is
+    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert f"Dashboard: {summary['dashboard']}" in proc.stdout
+
+
+def test_cli_bad_input_exits_2_with_one_line(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "studies", "demo", "--out",
+                           str(tmp_path / "x"), "--n", "0"],
+                          capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert proc.returncode == 2
+    errors = [ln for ln in proc.stderr.splitlines() if "error" in ln]
+    assert len(errors) == 1 and "n: expected an integer >= 1" in errors[0]
+    assert "Traceback" not in proc.stderr
+
+
+@pytest.mark.slow
+def test_real_fe_demo_end_to_end(tmp_path):
+    """The FE pipeline at coarse fidelity through every stage (a few minutes on 2 cores)."""
+    import fem
+
+    out = tmp_path / "fe"
+    summary = run_demo(out, n=12, seed=0, jobs=2, n_trials=8, top_k=1,
+                       presets={"baseline": {"neck_width_mm": 1.0, "neck_height_mm": 1.0}})
+    stages = summary["stages"]
+    assert summary["settings"]["evaluator"] == "fem:evaluate"
+    assert stages["sweep"]["done"] >= 10, stages["sweep"]
+    assert stages["surrogate"]["status"] == "ok"
+    assert stages["proposals"]["status"] == "ok", stages["proposals"]
+    assert stages["dashboard"]["status"] == "ok"
+    # the verification's baseline run at the wet end is the FE model's own number
+    ver = pd.read_csv(out / "reports" / "proposals-verification.csv")
+    row = ver[(ver["label"] == "baseline")
+              & (ver["friction_coefficient"] == ver["friction_coefficient"].min())].iloc[0]
+    space = doe.load_space(default_space_path())
+    direct = fem.evaluate({**space.fixed, "neck_width_mm": 1.0, "neck_height_mm": 1.0,
+                           "friction_coefficient": float(row["friction_coefficient"])})
+    assert row["instability_index"] == pytest.approx(direct["instability_index"], rel=1e-9)
