@@ -67,7 +67,10 @@ def study_page(study_path: str | os.PathLike, *, target: str = "instability_inde
         page.absent("Surrogate", f"No surrogate of {target} ({validation.relative_to(folder)} "
                                  "missing; run 'chatter fit').", "surrogate")
 
-    sens = find_reports(folder, ("sensitivity-*.json",))
+    sens = [
+        p for p in find_reports(folder, ("sensitivity-*.json",))
+        if not p.name.endswith("-agreement.json")
+    ]
     if sens:
         reps = [r for p in sens for r in _as_reports(read_json(p))]
         _append(page, sensitivity_page(reps, title="Sensitivity"), "sensitivity")

@@ -69,7 +69,7 @@ OPERATING_KEYS = (
     "friction_coefficient", "arm_force_n", "speed_rad_s", "glass", "stroke",
     "friction_slope_s_m", "transverse_damping", "band_low_hz", "band_high_hz", "penalty_factor",
 )
-ACCEPTED_KEYS = ("design", "fidelity", "verify", *DESIGN_KEYS, *OPERATING_KEYS)
+ACCEPTED_KEYS = ("design", "fidelity", "verify", "confirm", *DESIGN_KEYS, *OPERATING_KEYS)
 
 
 def resolve_design(params: Mapping[str, Any]) -> BladeDesign:
@@ -149,7 +149,9 @@ def build_wiper(
     return WiperModel(design, operating, fidelity, pre, blade, asm, screen, t)
 
 
-def projection_basis(model: WiperModel, *, static_correction: bool = True) -> RealModes:
+def projection_basis(
+    model: WiperModel, *, static_correction: bool = True, friction_correction: bool = False
+) -> RealModes:
     """Real modes of the frictionless symmetric system up to the documented cutoff, corrected.
 
     Rule (``fem.cea.projection_cutoff_hz``): modes up to ``max(3 f_high, f_high + 500 Hz)``,
@@ -172,7 +174,8 @@ def projection_basis(model: WiperModel, *, static_correction: bool = True) -> Re
 
     inband = modes.shapes[:, modes.frequency_hz <= model.operating.band_high_hz]
     lu = splu(A.K_sym.tocsc())
-    X = lu.solve(np.column_stack([A.C @ inband, A.K_friction @ inband]))
+    loads = [A.C @ inband] + ([A.K_friction @ inband] if friction_correction else [])
+    X = lu.solve(np.column_stack(loads))
     Phi = modes.shapes
     for _ in range(2):  # project out the modes (M-orthogonal complement), twice for rounding
         X = X - Phi @ (Phi.T @ (A.M @ X))
@@ -225,6 +228,7 @@ def analyze(parameters: Mapping[str, Any] | None = None, **kwargs: Any) -> dict[
     :func:`evaluate`, and ``verification`` when ``verify`` is true.
     """
     params = {**(parameters or {}), **kwargs}
+    confirm = bool(params.pop("confirm", True))
     design, op, fidelity, verify = split_parameters(params)
     t_all = time.perf_counter()
     model = build_wiper(design, op, fidelity)
@@ -237,18 +241,61 @@ def analyze(parameters: Mapping[str, Any] | None = None, **kwargs: Any) -> dict[
     cm: ComplexModes = complex_modes_projected(A.M, A.C, A.K, basis, band_hz=op.band_hz,
                                                return_shapes=False)
     t["cea_s"] = time.perf_counter() - t0
+    projected = cm
+    if confirm:
+        t0 = time.perf_counter()
+        cm = confirm_unstable(A, cm)
+        t["confirm_s"] = time.perf_counter() - t0
+    records = cm.to_records()
+    # overdamped roots (damping ratio > 1: no oscillation) are not modes; counted, not listed
+    modes = [m for m in records if m["damping_ratio"] <= 1.0]
     out: dict[str, Any] = {
         "parameters": {**design.to_dict(), **op.to_dict(), "fidelity": fidelity},
-        "modes": cm.to_records(),
+        "modes": modes,
+        "n_overdamped_roots": len(records) - len(modes),
         **_scalars(model, cm, basis),
+        "projected_unstable_count": int(projected.unstable_count),
+        "projected_instability_index": float(projected.instability_index),
     }
     if verify:
         t0 = time.perf_counter()
-        out["verification"] = verify_unstable(A.M, A.C, A.K, cm)
+        out["verification"] = verify_unstable(A.M, A.C, A.K, projected)
         t["verify_s"] = time.perf_counter() - t0
     t["total_s"] = time.perf_counter() - t_all
     out["timings_s"] = t
     return out
+
+
+def confirm_unstable(A: Assembly, cm: ComplexModes, *, n: int = 8) -> ComplexModes:
+    """Replace every projected unstable root by the nearest root of the full unsymmetric solve.
+
+    Why: with the stiff contact penalty the projection on truncated real modes produces
+    spurious unstable roots above 100 Hz (on the baseline at default fidelity six of them,
+    real parts up to 215 1/s, where the full solve has only damped roots), while it is
+    accurate for the chatter-band roots. Each unstable root costs one sparse shift-invert solve
+    of the full quadratic problem near it; stable roots are kept as projected. Two projected
+    roots that land on the same full root are merged.
+    """
+    if cm.unstable_count == 0:
+        return cm
+    from fem.cea import complex_modes_full
+
+    lam = cm.eigenvalues.copy()
+    for i in np.nonzero(cm.unstable)[0]:
+        full = complex_modes_full(A.M, A.C, A.K, near_hz=lam[i].imag / (2 * np.pi), n=n,
+                                  shift_real_part=float(lam[i].real), return_shapes=False)
+        if len(full):
+            lam[i] = full.eigenvalues[np.argmin(np.abs(full.eigenvalues - lam[i]))]
+    # merge duplicates (two projected roots mapped onto one full root)
+    keep = np.ones(len(lam), bool)
+    for i in range(len(lam)):
+        for j in range(i):
+            if keep[j] and abs(lam[i] - lam[j]) <= 1e-9 * abs(lam[j]):
+                keep[i] = False
+    lam = lam[keep]
+    lam = lam[np.argsort(lam.imag)]
+    return ComplexModes(eigenvalues=lam, band_hz=cm.band_hz, max_real_root=cm.max_real_root,
+                        n_zero_roots=cm.n_zero_roots)
 
 
 def _scalars(model: WiperModel, cm: ComplexModes, basis: RealModes) -> dict[str, Any]:
@@ -293,6 +340,17 @@ evaluate.parameter_ranges = {  # type: ignore[attr-defined]
     "friction_coefficient": (0.0, 3.0),
     "arm_force_n": (0.5, 60.0),
     "speed_rad_s": (0.1, 10.0),
+    "friction_slope_s_m": (-5.0, 5.0),
+    "band_low_hz": (0.0, 5000.0),
+    "band_high_hz": (1.0, 5000.0),
+    "penalty_factor": (1.0, 10000.0),
+    "glass": ("dry", "wet"),
+    "stroke": (-1, 1),  # only -1 or 1 are accepted by fem (checked there)
+    "fidelity": ("coarse", "default", "fine"),
+    "design": ("baseline", "NBM1", "NBM2", "NBM3", "NBM4", "NBM5"),
+    "transverse_damping": (True, False),
+    "verify": (True, False),
+    "confirm": (True, False),
 }
 
 

@@ -177,7 +177,12 @@ def propose_designs(
 
     presets = dict(presets or {})
     preset_table, preset_notes = preset_designs(presets, design_bounds, objective.held)
-    inside = np.array([not note["outside_bounds"] for note in preset_notes], dtype=bool)
+    # a preset that changes a held input (e.g. NBM5's shoulder edge when the edge is held) is
+    # outside what the surrogate was fitted on: verify it, do not predict it
+    inside = np.array(
+        [not note["outside_bounds"] and not note["overrides_held"] for note in preset_notes],
+        dtype=bool,
+    )
     preset_scores = pd.DataFrame(np.nan, index=range(len(preset_table)), columns=_SCORE_COLUMNS)
     if inside.any():
         # Outside the search bounds the surrogate would extrapolate: such a preset is only
