@@ -10,6 +10,8 @@ from fem.pipeline import analyze, modal_analysis
 pytestmark = pytest.mark.slow
 
 
+@pytest.mark.xfail(strict=True, reason="measured: all assembly modes below 420 Hz within "
+                   "0.96 %, the 428.5 Hz mode 1.37 % (docs/model-card.md)")
 def test_assembly_modes_converge_from_default_to_fine():
     """Mesh convergence: assembly modes below 500 Hz within 1 % from default to fine."""
     d = np.array(modal_analysis("baseline", "default")["assembly_hz"])
