@@ -77,32 +77,30 @@ def build_primary_lever(fidelity: str = "default", *, builder: FrameBuilder | No
     return b, _polyline(b, xs, L.PRIMARY_LEVER_Z_M, sec, _steel("primary_lever"))
 
 
+def _side_lever(side: int, x_range: tuple[float, float], stop: float, z: float, channel,
+                component: str, fidelity: str, builder: FrameBuilder | None):
+    """A lever on one side (``side`` = +1 right, -1 left), nodes at its ends and ``stop``."""
+    b = builder or FrameBuilder()
+    xs = [side * x for x in _split(*x_range, [stop], _ELEMENTS[fidelity])]
+    if side < 0:
+        xs = xs[::-1]
+    return b, _polyline(b, xs, z, BeamSection.channel(*channel), _steel(component))
+
+
 def build_second_lever(
     side: int, fidelity: str = "default", *, builder: FrameBuilder | None = None
 ):
-    """One second lever (``side`` = +1 right, -1 left); returns (builder, node ids)."""
-    b = builder or FrameBuilder()
-    n = _ELEMENTS[fidelity]
-    sec = BeamSection.channel(*L.LEVER_CHANNEL_M)
-    x0, x1 = L.SECOND_CLAW_X_M, L.HINGE_X_M
-    xs = _split(x0, x1, [L.PRIMARY_HALF_SPAN_M], n)
-    xs = [side * x for x in xs]
-    if side < 0:
-        xs = xs[::-1]
-    return b, _polyline(b, xs, L.SECOND_LEVER_Z_M, sec, _steel("levers"))
+    """One second lever: its claw, the primary lever's tie and the hinge; (builder, node ids)."""
+    return _side_lever(side, (L.SECOND_CLAW_X_M, L.HINGE_X_M), L.PRIMARY_HALF_SPAN_M,
+                       L.SECOND_LEVER_Z_M, L.LEVER_CHANNEL_M, "levers", fidelity, builder)
 
 
 def build_third_lever(
     side: int, fidelity: str = "default", *, builder: FrameBuilder | None = None
 ):
-    b = builder or FrameBuilder()
-    n = _ELEMENTS[fidelity]
-    sec = BeamSection.channel(*L.THIRD_CHANNEL_M)
-    x0, x1 = L.THIRD_CLAW_X_M
-    xs = [side * x for x in _split(x0, x1, [L.HINGE_X_M], n)]
-    if side < 0:
-        xs = xs[::-1]
-    return b, _polyline(b, xs, L.THIRD_LEVER_Z_M, sec, _steel("levers"))
+    """One third lever (yoke): two claws and the hinge in the middle; (builder, node ids)."""
+    return _side_lever(side, L.THIRD_CLAW_X_M, L.HINGE_X_M, L.THIRD_LEVER_Z_M,
+                       L.THIRD_CHANNEL_M, "levers", fidelity, builder)
 
 
 def build_lever_tree(

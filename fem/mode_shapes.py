@@ -38,7 +38,7 @@ def write_mode_shapes(model, modes, path: str | Path, *, n_modes: int = 10) -> P
     from fem.section_basis import vertebra_center
 
     zc = vertebra_center(smesh, blade.ops)[1]
-    frame = model_frame(model)
+    frame = model.tree.frame
     fpts = np.asarray(frame.nodes_m) + np.array([0.0, 0.0, zc])
     lines = np.array([[b.node_i, b.node_j] for b in frame.beams]) + len(pts_blade)
     points = np.vstack([pts_blade, fpts])
@@ -62,8 +62,3 @@ def write_mode_shapes(model, modes, path: str | Path, *, n_modes: int = 10) -> P
 
     return atomic_write(path, write)
 
-
-def model_frame(model):
-    from fem.levers import build_lever_tree
-
-    return build_lever_tree(model.fidelity).frame

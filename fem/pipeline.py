@@ -25,7 +25,7 @@ from fem.blade import Blade, blade_section, build_blade
 from fem.cea import ComplexModes, complex_modes_projected, projection_cutoff_hz, verify_unstable
 from fem.frame import free_modes
 from fem.glass import PlateModes, calibrate_thickness_for_fundamental, glass_plate_modes
-from fem.levers import build_lever_tree, build_primary_lever, build_second_lever
+from fem.levers import LeverTree, build_lever_tree, build_primary_lever, build_second_lever
 from fem.materials import REFERENCE_MATERIALS
 from fem.operating import OperatingPoint
 from fem.parameters import DESIGN_RANGES_MM, BladeDesign, check_fidelity, preset
@@ -104,6 +104,7 @@ class WiperModel:
     fidelity: str
     preload: Preload
     blade: Blade
+    tree: LeverTree
     assembly: Assembly
     screen: PlateModes
     timings_s: dict[str, float]
@@ -146,7 +147,7 @@ def build_wiper(
         transverse_damping=operating.transverse_damping,
     )
     t["assembly_s"] = time.perf_counter() - t0
-    return WiperModel(design, operating, fidelity, pre, blade, asm, screen, t)
+    return WiperModel(design, operating, fidelity, pre, blade, tree, asm, screen, t)
 
 
 def projection_basis(

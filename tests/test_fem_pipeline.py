@@ -162,3 +162,17 @@ def test_mu_sweep_cli_writes_loci(tmp_path):
     lines = csv.read_text().splitlines()
     assert lines[0].startswith("friction_coefficient,mode,frequency_hz")
     assert len(lines) == 1 + len(out["loci"])
+
+
+def test_mode_shapes_file_opens_with_one_field_per_mode(coarse_modal, tmp_path):
+    import meshio
+
+    from fem.mode_shapes import write_mode_shapes
+
+    path = write_mode_shapes(coarse_modal["_model"], coarse_modal["_assembly_modes"],
+                             tmp_path / "shapes.vtu", n_modes=4)
+    m = meshio.read(path)
+    assert len(m.point_data) == 4
+    assert {c.type for c in m.cells} == {"hexahedron", "line"}
+    u = next(iter(m.point_data.values()))
+    assert u.shape == (len(m.points), 3) and np.abs(u).max() > 0
