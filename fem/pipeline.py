@@ -192,6 +192,16 @@ def projection_basis(
     return RealModes(frequency_hz=np.sqrt(np.abs(lam)) / (2 * np.pi), shapes=shapes, n_rigid=0)
 
 
+def _shift_invert(K, M, k: int, sigma: float, op=None) -> tuple[np.ndarray, np.ndarray]:
+    """``k`` eigenpairs of (K, M) nearest ``sigma``, ascending; fixed start vector (determinism)."""
+    from scipy.sparse.linalg import eigsh
+
+    w, V = eigsh(K.tocsc(), k=k, M=M.tocsc(), sigma=sigma, OPinv=op, which="LM",
+                 v0=np.ones(K.shape[0]))
+    order = np.argsort(w)
+    return w[order], V[:, order]
+
+
 def modes_up_to(K, M, f_max_hz: float, *, k0: int = 120) -> RealModes:
     """Every mode of a supported (no rigid-body motion) structure below ``f_max_hz``.
 
@@ -200,21 +210,15 @@ def modes_up_to(K, M, f_max_hz: float, *, k0: int = 120) -> RealModes:
     ``fem.real_modes.real_modes`` does the same with more checks but ran about 9x slower here
     (benchmarks); its residual check is kept for the tests.
     """
-    from scipy.sparse.linalg import eigsh, splu
+    from scipy.sparse.linalg import LinearOperator, splu
 
     n = K.shape[0]
     sigma = -(2 * np.pi * 5.0) ** 2
-    Kc, Mc = K.tocsc(), M.tocsc()
-    lu = splu((Kc - sigma * Mc).tocsc())
-    from scipy.sparse.linalg import LinearOperator
-
+    lu = splu((K - sigma * M).tocsc())  # factorised once, reused as k grows
     op = LinearOperator((n, n), matvec=lu.solve, dtype=float)
     k = min(k0, n - 2)
-    v0 = np.ones(n)
     while True:
-        w, V = eigsh(Kc, k=k, M=Mc, sigma=sigma, OPinv=op, which="LM", v0=v0)
-        order = np.argsort(w)
-        w, V = w[order], V[:, order]
+        w, V = _shift_invert(K, M, k, sigma, op)
         f = np.sqrt(np.abs(w)) / (2 * np.pi)
         if f[-1] >= f_max_hz or k >= n - 2:
             keep = f <= f_max_hz
@@ -368,17 +372,13 @@ def free_free_modes(K, M, n_modes: int) -> RealModes:
     """Lowest modes of a free structure by shift-invert below zero (rigid modes counted).
 
     ``fem.real_modes.real_modes`` checks residuals at 1e-6, which the free blade's rigid modes
-    (steel/rubber stiffness contrast 3e4) cannot meet; the elastic modes here have relative
-    residuals below 2e-5 (checked in test_fem_modal).
+    (steel/rubber stiffness contrast 3e4) cannot meet; the elastic modes here had relative
+    residuals of 3e-7 to 2e-5 when measured (coarse baseline; not asserted in a test).
     """
-    from scipy.sparse.linalg import eigsh
-
-    w, V = eigsh(K.tocsc(), k=n_modes, M=M.tocsc(), sigma=-(2 * np.pi * 2.0) ** 2, which="LM",
-                 v0=np.ones(K.shape[0]))
-    order = np.argsort(w)
-    f = np.sign(w[order]) * np.sqrt(np.abs(w[order])) / (2 * np.pi)
+    w, V = _shift_invert(K, M, n_modes, -(2 * np.pi * 2.0) ** 2)
+    f = np.sign(w) * np.sqrt(np.abs(w)) / (2 * np.pi)
     n_rigid = int(np.sum(np.abs(f) < RIGID_BODY_HZ))
-    return RealModes(frequency_hz=np.abs(f), shapes=V[:, order], n_rigid=n_rigid)
+    return RealModes(frequency_hz=np.abs(f), shapes=V, n_rigid=n_rigid)
 
 
 def _elastic(freqs: np.ndarray, n_rigid: int) -> list[float]:

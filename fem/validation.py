@@ -42,7 +42,6 @@ def vertical_bending(blade, modes, n: int = 8) -> list[tuple[float, bool]]:
     ydofs = np.arange(1, ops.n_dofs, 3)
     v_sec = Phi[ydofs].mean(axis=0)
     nodes = blade.line.n_nodes
-    x = np.sort(blade.line.basis.doflocs[0])
     order = np.argsort(blade.line.basis.doflocs[0])
     out = []
     for f, phi in zip(modes.frequency_hz[modes.n_rigid:], modes.shapes[:, modes.n_rigid:].T,
@@ -56,7 +55,6 @@ def vertical_bending(blade, modes, n: int = 8) -> list[tuple[float, bool]]:
         out.append((float(f), bool(sym)))
         if len(out) == n:
             break
-    del x
     return out
 
 
