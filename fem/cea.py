@@ -246,10 +246,24 @@ class ComplexModes:
             )
         ]
 
+    def band_index(self, lo_hz: float, hi_hz: float) -> float | None:
+        """Largest real part (1/s) of the modes with ``lo_hz <= f <= hi_hz``; None if none.
+
+        ``band_index(0, CHATTER_MAX_HZ)`` is the *chatter index*: the instability index
+        restricted to the chatter class, blind to the reversal and squeal roots that take the
+        maximum over only a few designs and put kinks into the index (docs/surrogate.md).
+        """
+        f = self.frequency_hz
+        keep = (f >= lo_hz) & (f <= hi_hz)
+        if not keep.any():
+            return None
+        return float(self.eigenvalues.real[keep].max())
+
     def summary(self) -> dict:
-        """Derived scalars: instability_index, unstable_count, dominant_frequency_hz, ..."""
+        """Derived scalars: instability_index, its companions, unstable_count, ..."""
         return {
             "instability_index": self.instability_index,
+            "chatter_index": self.band_index(0.0, CHATTER_MAX_HZ),
             "unstable_count": self.unstable_count,
             "dominant_frequency_hz": self.dominant_frequency_hz,
             "n_modes": len(self),

@@ -54,7 +54,9 @@ DEFAULT_EVALUATOR = "fem:evaluate"
 N_MAX = 2000
 """Most points an exact GP is fitted on (see :mod:`surrogate.subset` and docs/surrogate.md)."""
 
-_SIGNED_TARGETS = {"instability_index": 0.0}
+_SIGNED_TARGETS = {"instability_index": 0.0, "chatter_index": 0.0}
+TRUST_COLUMN = "converged"
+"""Boolean output column marking results the evaluator trusts (see :func:`training_data`)."""
 
 
 def default_threshold(target: str) -> float | None:
@@ -72,6 +74,7 @@ class TrainingData:
     n_rows: int
     n_failed: int
     n_duplicates: int
+    n_untrusted: int = 0
 
     @property
     def n_used(self) -> int:
@@ -79,8 +82,21 @@ class TrainingData:
         return len(self.y)
 
 
-def training_data(results: pd.DataFrame, encoder: InputEncoder, target: str) -> TrainingData:
-    """Usable, de-duplicated training points of ``target`` from a results table."""
+def training_data(
+    results: pd.DataFrame,
+    encoder: InputEncoder,
+    target: str,
+    *,
+    trust_column: str | None = TRUST_COLUMN,
+) -> TrainingData:
+    """Usable, de-duplicated training points of ``target`` from a results table.
+
+    ``trust_column`` names a boolean output with which the evaluator marks results it does
+    not stand behind (``fem.evaluate``: ``converged`` is false when the preload stopped short
+    of the full arm force, so the modes belong to a lighter load than the point asked for).
+    Rows where it is false are excluded and counted in ``n_untrusted``; a study without the
+    column, or ``trust_column=None``, keeps every ok row.
+    """
     if target not in results.columns:
         numeric = [
             c
@@ -97,6 +113,12 @@ def training_data(results: pd.DataFrame, encoder: InputEncoder, target: str) -> 
     ok = np.isfinite(values)
     if "status" in results.columns:
         ok &= (results["status"] == "ok").to_numpy()
+    n_failed = int((~ok).sum())
+    n_untrusted = 0
+    if trust_column is not None and trust_column in results.columns:
+        trusted = results[trust_column].map(lambda v: v is True or v == 1).to_numpy(dtype=bool)
+        n_untrusted = int((ok & ~trusted).sum())
+        ok &= trusted
     X = results.loc[ok, encoder.names].reset_index(drop=True)
     y = values[ok]
     Z = encoder.transform(X) if len(X) else np.empty((0, encoder.n_features))
@@ -109,7 +131,7 @@ def training_data(results: pd.DataFrame, encoder: InputEncoder, target: str) -> 
             first = pd.Series(np.arange(len(groups))).groupby(groups).first().to_numpy()
             y = pd.Series(y).groupby(groups).mean().to_numpy()
             X, Z = X.iloc[first].reset_index(drop=True), Z[first]
-    return TrainingData(X, Z, y, len(results), int((~ok).sum()), n_dup)
+    return TrainingData(X, Z, y, len(results), n_failed, n_dup, n_untrusted)
 
 
 def data_hash(Z: np.ndarray, y: np.ndarray, feature_names: list[str]) -> str:
@@ -210,6 +232,7 @@ def fit_study(
     gates: Gates | None = None,
     run_validation: bool = True,
     write: bool = True,
+    trust_column: str | None = TRUST_COLUMN,
 ) -> tuple[StudySurrogate, ValidationReport | None]:
     """Fit (and validate) a GP of ``target`` over a study's free parameters.
 
@@ -218,7 +241,8 @@ def fit_study(
     hyperparameters are optimised on a space-filling subset and frozen (also in the
     validation folds); past ``n_max`` the GP is conditioned on a subset and the rest scored
     as an extra hold-out. With ``write`` the model and the validation are stored under
-    ``STUDY/surrogates/``.
+    ``STUDY/surrogates/``. Rows the evaluator marks untrusted (``trust_column`` false) are
+    left out and counted (:func:`training_data`).
     """
     if not isinstance(n_max, int) or n_max < MIN_POINTS:
         raise InvalidParameter(f"n_max must be an integer >= {MIN_POINTS}; got {n_max!r}")
@@ -226,12 +250,13 @@ def fit_study(
         raise InvalidParameter(f"n_hyper must be an integer >= {MIN_POINTS}; got {n_hyper!r}")
     study = doe.open_study(study_path)
     encoder = InputEncoder.from_space(study.space)
-    data = training_data(study.results(), encoder, target)
+    data = training_data(study.results(), encoder, target, trust_column=trust_column)
     need = max(MIN_POINTS, encoder.n_features + 1)
     if data.n_used < need:
         raise InvalidParameter(
             f"study {study.path}: {data.n_used} usable points of {target!r} "
-            f"({data.n_failed} failed, {data.n_duplicates} duplicates) for "
+            f"({data.n_failed} failed, {data.n_untrusted} untrusted, "
+            f"{data.n_duplicates} duplicates) for "
             f"{encoder.n_features} inputs; need at least {need}"
         )
     if threshold is None:
@@ -261,6 +286,8 @@ def fit_study(
         "versions": _versions(),
         "n_rows": data.n_rows,
         "n_failed": data.n_failed,
+        "n_untrusted": data.n_untrusted,
+        "trust_column": trust_column,
         "n_duplicates": data.n_duplicates,
         "n_used": data.n_used,
         "n_train": len(y),
@@ -348,6 +375,9 @@ def refine_study(
             return np.full(len(points), np.nan)
         vals = pd.to_numeric(res[target], errors="coerce").to_numpy(dtype=float, copy=True)
         vals[(res["status"] != "ok").to_numpy()] = np.nan
+        if TRUST_COLUMN in res.columns:  # untrusted results are not boundary evidence
+            trusted = res[TRUST_COLUMN].map(lambda v: v is True or v == 1).to_numpy(dtype=bool)
+            vals[~trusted] = np.nan
         return vals
 
     estimator = GPSurrogate(

@@ -405,6 +405,14 @@ def test_complex_modes_conventions():
         ComplexModes(eigenvalues=np.conj(lam))
 
 
+def test_chatter_index_sees_only_the_chatter_band():
+    # a reversal-band root dominates the index; the chatter index sees only f <= 100 Hz
+    lam = np.array([3.0 + 2j * np.pi * 11.5, 40.0 + 2j * np.pi * 250.0, -1.0 + 2j * np.pi * 60.0])
+    cm = ComplexModes(eigenvalues=lam)
+    assert cm.instability_index == 40.0 and cm.band_index(0.0, 100.0) == 3.0
+    assert cm.summary()["chatter_index"] == 3.0 and cm.band_index(300.0, 400.0) is None
+
+
 def test_bad_input_names_the_field():
     ks = hoffmann_stiffness()
     M, C, K = hoffmann_system(0.5, ks)

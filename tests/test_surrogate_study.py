@@ -62,6 +62,34 @@ def test_fit_excludes_failed_and_duplicate_points_and_persists(study):
     assert saved["context"]["n_failed"] == n_failed
 
 
+def _half_trusted(*, k2, mu, c):
+    """The flutter margin, but results with mu > 0.06 are marked untrusted and corrupted."""
+    rec = tf.flutter_evaluator(k2=k2, mu=mu, c=c)
+    rec["converged"] = bool(mu <= 0.06)
+    if not rec["converged"]:
+        rec["flutter_margin"] = 1e3  # what an unconverged solve might return: garbage
+    return rec
+
+
+def test_untrusted_rows_are_left_out_and_counted(tmp_path):
+    (tmp_path / "space.toml").write_text(FLUTTER_TOML)
+    space = doe.load_space(tmp_path / "space.toml")
+    design = doe.design_lhs(space, 40, seed=1)
+    doe.run_sweep(space, design, _half_trusted, tmp_path / "s", backend="serial",
+                  progress=False)
+    res = doe.load_study(tmp_path / "s")
+    n_bad = int((~res["converged"].astype(bool)).sum())
+    assert 0 < n_bad < 20
+    sur, rep = fit_study(tmp_path / "s", "flutter_margin", n_restarts=1, write=False)
+    assert sur.info["n_untrusted"] == n_bad and rep.n_train == 40 - n_bad
+    assert rep.q2_holdout > 0.95
+    # kept on request: the corrupted values then ruin the fit
+    sur_all, rep_all = fit_study(tmp_path / "s", "flutter_margin", n_restarts=1,
+                                 write=False, trust_column=None)
+    assert sur_all.info["n_untrusted"] == 0 and rep_all.n_train == 40
+    assert rep_all.q2_cv < rep.q2_cv
+
+
 def test_index_predictions_and_probability_of_instability(study):
     sur, rep = fit_study(study, n_restarts=1, write=False)
     assert rep.classification_accuracy is not None and rep.confusion_matrix["matrix"]

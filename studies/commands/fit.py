@@ -36,6 +36,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--n-hyper", type=int, default=500,
                         help="most points the hyperparameters are optimised on; frozen and "
                         "conditioned on all points beyond (default 500)")
+    parser.add_argument("--include-untrusted", action="store_true",
+                        help="also fit rows the evaluator marks untrusted (converged false: "
+                        "the FE preload stopped short of the full arm force); left out and "
+                        "counted by default")
     parser.add_argument("--json", action="store_true", help="print the validation as JSON")
 
 
@@ -48,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
     surrogate, report = fit_study(
         args.study, args.target, threshold=args.threshold, transform=args.transform,
         n_restarts=args.restarts, seed=args.seed, n_max=args.n_max,
-        n_hyper=args.n_hyper,
+        n_hyper=args.n_hyper, trust_column=None if args.include_untrusted else "converged",
     )
     out = report.to_dict()
     if args.json:
@@ -58,7 +62,8 @@ def run(args: argparse.Namespace) -> int:
               f"{validation_path(args.study, args.target)})")
         ctx = out["context"]
         print(f"  points: {ctx['n_rows']} rows, {ctx['n_failed']} failed, "
-              f"{ctx['n_duplicates']} duplicates, {ctx['n_train']} fitted")
+              f"{ctx.get('n_untrusted', 0)} untrusted, {ctx['n_duplicates']} duplicates, "
+              f"{ctx['n_train']} fitted")
         for key in _HEADLINE:
             if out.get(key) is not None:
                 print(f"  {key}: {out[key]:.4g}" if isinstance(out[key], float)
