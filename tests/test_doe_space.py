@@ -67,11 +67,14 @@ def test_shipped_examples_load_and_fit_their_evaluators():
     assert wiper.evaluator == "fem:evaluate"
     assert set(wiper.fixed) == {"speed_rad_s", "glass", "fidelity"}
     check_space(wiper, FEM_RANGES)  # within what the FE pipeline accepts (brief)
-    # the reference presets (baseline, NBM1..NBM4 neck sizes) lie inside the swept ranges
+    # the reference presets (baseline, NBM1, NBM3, NBM4 neck sizes) lie inside the swept
+    # ranges; NBM2's 0.5 mm neck is left out on purpose (wiper.toml: the preload and the
+    # reversal-band branch below 0.7 mm) and verified as a preset instead
     lo_w, hi_w = wiper.bounds["neck_width_mm"]
     lo_h, hi_h = wiper.bounds["neck_height_mm"]
-    for w, h in [(1.0, 1.0), (2.0, 1.0), (0.5, 1.0), (1.0, 0.5), (1.0, 1.5)]:
+    for w, h in [(1.0, 1.0), (2.0, 1.0), (1.0, 0.5), (1.0, 1.5)]:
         assert lo_w <= w <= hi_w and lo_h <= h <= hi_h
+    assert not lo_w <= 0.5 <= hi_w
     demo = doe.load_space(EXAMPLES / "demo.toml")
     ishigami = doe.import_callable(demo.evaluator)
     doe.check_evaluator(demo, ishigami)
