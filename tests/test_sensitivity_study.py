@@ -162,6 +162,30 @@ def test_three_methods_on_the_toy_study_agree(toy_study):
         "neck_width_mm")  # 60 points: only the leader is clear, the report intervals are wide
 
 
+def _untrusted_toy(**params):
+    """The toy index, but marked untrusted (and corrupted) at the heaviest arm forces."""
+    rec = toy.evaluate(**params)
+    rec["converged"] = bool(params["arm_force_n"] < 16.8)
+    if not rec["converged"]:
+        rec["instability_index"] = 1e3
+    return rec
+
+
+def test_untrusted_points_break_their_morris_trajectory_and_leave_given_data(tmp_path):
+    study = make_study(tmp_path, TOY_SPACE, _untrusted_toy, 60, "toy")
+    morris = sensitivity_study(study, method="morris", n=8, backend="serial", jobs=1,
+                               evaluator=_untrusted_toy)
+    diag = morris["diagnostics"]
+    assert 0 < diag["n_trajectories_dropped"] < 8
+    mu = dict(zip(morris["parameters"], morris["mu_star"], strict=True))
+    # the kept trajectories give the toy's exact linear effects, untouched by the 1e3 values
+    assert mu["friction_coefficient"] == pytest.approx(0.5)
+    assert mu["arm_force_n"] == pytest.approx(0.12)
+    delta = sensitivity_study(study, method="delta", num_resamples=10)
+    n_bad = int((~doe.load_study(study)["converged"].astype(bool)).sum())
+    assert delta["n_untrusted"] == n_bad > 0
+
+
 def test_given_data_on_the_sweep_and_agreement(toy_study_250):
     sobol = sensitivity_study(toy_study_250, method="sobol", n=2**9, model=ExactToy())
     rbd = sensitivity_study(toy_study_250, method="rbd_fast")

@@ -116,7 +116,9 @@ def sensitivity_study(
         results = study.results()
         if target not in results.columns:
             raise InvalidParameter(f"target: {target!r} is not an output of {study.path}")
-        ok = results[results["status"].astype(str) == "ok"]
+        ok = results[(results["status"].astype(str) == "ok") & _trusted(results)]
+        extra["n_untrusted"] = int(((results["status"].astype(str) == "ok")
+                                    & ~_trusted(results)).sum())
         result = given_data_indices(
             problem, ok, pd.to_numeric(ok[target], errors="coerce"), method=method,
             seed=seed, num_resamples=num_resamples or 50, conf_level=conf_level, target=target,
@@ -163,7 +165,9 @@ def _morris_on_study(
     res = sub_study.results().set_index("point_id")
     y = pd.Series(np.nan, index=range(len(design)))
     if target in res.columns:
-        good = res[res["status"].astype(str) == "ok"]
+        # an untrusted point (FE preload short of the full load) breaks its trajectory
+        # like a failed one: its elementary effects would compare two different loads
+        good = res[(res["status"].astype(str) == "ok") & _trusted(res)]
         y.loc[good.index] = pd.to_numeric(good[target], errors="coerce")
     elif len(res) and (res["status"] == "ok").any():
         raise InvalidParameter(f"target: {target!r} is not an output of the evaluator")
@@ -173,6 +177,15 @@ def _morris_on_study(
         settings={"runner": "doe.run_sweep", "sub_study": str(sub)},
     )
     return result, sub
+
+
+def _trusted(results: pd.DataFrame) -> pd.Series:
+    """Rows the evaluator stands behind (``surrogate.study.TRUST_COLUMN``, true if absent)."""
+    from surrogate.study import TRUST_COLUMN
+
+    if TRUST_COLUMN not in results.columns:
+        return pd.Series(True, index=results.index)
+    return results[TRUST_COLUMN].map(lambda v: v is True or v == 1).astype(bool)
 
 
 def _write_agreement(reports: Path, target: str) -> dict[str, Any]:
