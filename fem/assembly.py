@@ -21,7 +21,9 @@ Damping (``fem.layout.Damping``): stiffness-proportional per component, modal on
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 import scipy.sparse as sp
@@ -45,6 +47,21 @@ class ContactLine:
     dofs_y: np.ndarray
     stiffness_n_m2: np.ndarray  # normal penalty per metre of blade
     force_n_m: np.ndarray  # normal force per metre of blade
+
+
+class ContactTerms(NamedTuple):
+    """Per-point contact law (one entry per station and contact point, station-major).
+
+    What an effect of ``fem.effects`` returns to :func:`assemble`: normal stiffness ``k``
+    (N/m per metre), normal force ``N`` (N/m), friction coefficient ``mu``, friction-velocity
+    slope (s/m) and a normal viscous coefficient at the gap rows (N s/m per metre).
+    """
+
+    k: np.ndarray
+    N: np.ndarray
+    mu: np.ndarray
+    slope_s_m: np.ndarray
+    normal_damping_n_s_m2: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -135,8 +152,15 @@ def assemble(
     friction_slope_s_m: float = 0.0,
     transverse_damping: bool = True,
     damping: L.Damping | None = None,
+    contact_law: Callable[..., ContactTerms] | None = None,
 ) -> Assembly:
-    """Couple the components; ``contact=None`` leaves the wiper off the glass (free blade)."""
+    """Couple the components; ``contact=None`` leaves the wiper off the glass (free blade).
+
+    ``contact_law`` (from ``fem.effects.contact_law``; None = the base model) maps the
+    per-point arrays ``x_m, w_m`` (station, quadrature weight), ``k, N, speed_m_s`` and
+    ``n_points`` (contact points per station) to :class:`ContactTerms`: the
+    effects that change the contact (water film, Stribeck curve, curved glass).
+    """
     damping = L.Damping() if damping is None else damping
     Kf, Mf = tree.frame.reduced_matrices()
     nb, nf = blade.n_dofs, Kf.shape[0]
@@ -176,6 +200,13 @@ def assemble(
         Gt = lift(Gy, sl["blade"])
         Gax = lift(Gx, sl["blade"])
         rows = sp.vstack([gap, Gt, Gax]).tocsr()
+        if contact_law is not None:
+            K, Kfric, C = _contact_with_law(
+                contact_law, K, C, gap, Gt, Gax, w, k, N, x, len(contact.dofs_z),
+                sliding_sign=sliding_sign, speed_rad_s=speed_rad_s,
+                transverse_damping=transverse_damping,
+            )
+            return _finish(K, M, Kfric, C, sl, rows)
         K = K + gap.T @ sp.diags(w * k) @ gap
         # friction on the lip: f_y = s mu N, N = -k gap  ->  K[t, .] = s mu k gap
         Kfric = (sliding_sign * friction_coefficient) * (Gt.T @ sp.diags(w * k) @ gap)
@@ -184,7 +215,30 @@ def assemble(
             C = C + Gt.T @ sp.diags(w * N * friction_slope_s_m) @ Gt
         if transverse_damping and friction_coefficient > 0:
             C = C + Gax.T @ sp.diags(w * friction_coefficient * N / speed) @ Gax
+    return _finish(K, M, Kfric, C, sl, rows)
+
+
+def _finish(K, M, Kfric, C, sl, rows) -> Assembly:
     K = 0.5 * (K + K.T)
     M = 0.5 * (M + M.T)
     return Assembly(M=M.tocsr(), K_sym=K.tocsr(), K_friction=sp.csr_matrix(Kfric), C=C.tocsr(),
                     slices=sl, contact_rows=rows)
+
+
+def _contact_with_law(law, K, C, gap, Gt, Gax, w, k, N, x, n_points, *, sliding_sign,
+                      speed_rad_s, transverse_damping):
+    """The contact, friction and friction-damping terms with per-point values from ``law``.
+
+    Same terms as the base path with ``mu``, the slope and ``k``, ``N`` per point, plus the
+    normal viscous term on the gap rows.
+    """
+    speed = speed_rad_s * (L.ARM_LENGTH_M + x)
+    t = law(x_m=x, w_m=w, k=k, N=N, speed_m_s=speed, n_points=n_points)
+    K = K + gap.T @ sp.diags(w * t.k) @ gap
+    Kfric = sliding_sign * (Gt.T @ sp.diags(w * t.k * t.mu) @ gap)
+    C = C + Gt.T @ sp.diags(w * t.N * t.slope_s_m) @ Gt
+    if transverse_damping:
+        C = C + Gax.T @ sp.diags(w * t.mu * t.N / speed) @ Gax
+    if np.any(t.normal_damping_n_s_m2):
+        C = C + gap.T @ sp.diags(w * t.normal_damping_n_s_m2) @ gap
+    return K, Kfric, C

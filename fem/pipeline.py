@@ -5,12 +5,13 @@
 ``evaluate`` : the flat, picklable record the sweep runner stores.
 
 Everything is rebuilt from the parameters on each call (no global state, beyond an in-process
-cache of the windscreen's modes, which depend on no parameter): the same inputs give the same
-numbers.
+cache of the windscreen's modes, which depend on no parameter, and an opt-in one of preloads
+keyed by all their inputs, ``reuse_preload``): the same inputs give the same numbers.
 """
 
 from __future__ import annotations
 
+import functools
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -23,6 +24,8 @@ from fem import layout as L
 from fem.assembly import Assembly, ContactLine, assemble
 from fem.blade import Blade, blade_section, build_blade
 from fem.cea import ComplexModes, complex_modes_projected, projection_cutoff_hz, verify_unstable
+from fem.effects import LIBRARY as EFFECT_LIBRARY
+from fem.effects import NO_EFFECTS, Effects, FrequencyDependence, check_effects
 from fem.frame import free_modes
 from fem.glass import PlateModes, calibrate_thickness_for_fundamental, glass_plate_modes
 from fem.levers import LeverTree, build_lever_tree, build_primary_lever, build_second_lever
@@ -69,7 +72,11 @@ OPERATING_KEYS = (
     "friction_coefficient", "arm_force_n", "speed_rad_s", "glass", "stroke",
     "friction_slope_s_m", "transverse_damping", "band_low_hz", "band_high_hz", "penalty_factor",
 )
-ACCEPTED_KEYS = ("design", "fidelity", "verify", "confirm", *DESIGN_KEYS, *OPERATING_KEYS)
+#: Flat form of the effect strengths (``effect_water_film = 0.3``), for sweep tables; the
+#: mapping form is ``effects = {"water_film": 0.3}``. Both may be given if they agree.
+EFFECT_KEYS = tuple(f"effect_{name}" for name in EFFECT_LIBRARY)
+ACCEPTED_KEYS = ("design", "fidelity", "verify", "confirm", "reuse_preload", "effects",
+                 *DESIGN_KEYS, *OPERATING_KEYS, *EFFECT_KEYS)
 
 
 def resolve_design(params: Mapping[str, Any]) -> BladeDesign:
@@ -79,12 +86,34 @@ def resolve_design(params: Mapping[str, Any]) -> BladeDesign:
     return base.with_(**changes) if changes else base
 
 
+def resolve_effects(params: Mapping[str, Any]) -> Effects:
+    """The effect strengths of ``effects`` (mapping) and the flat ``effect_<name>`` keys."""
+    strengths = dict(params.get("effects") or {})
+    if params.get("effects") is not None and not isinstance(params["effects"], Mapping):
+        check_effects(params["effects"])  # raises, naming the accepted effects
+    for key in EFFECT_KEYS:
+        if params.get(key) is None:
+            continue
+        name = key[len("effect_"):]
+        if name in strengths and strengths[name] != params[key]:
+            raise InvalidParameter(
+                f"{key}: {params[key]!r} disagrees with effects.{name} = {strengths[name]!r}"
+            )
+        strengths[name] = params[key]
+    return check_effects(strengths)
+
+
 def split_parameters(params: Mapping[str, Any]) -> tuple[BladeDesign, OperatingPoint, str, bool]:
+    """Design, operating point, fidelity and ``verify`` from one flat mapping (validated).
+
+    The effect strengths are validated here too; read them with :func:`resolve_effects`.
+    """
     unknown = sorted(set(params) - set(ACCEPTED_KEYS))
     if unknown:
         raise InvalidParameter(
             f"{unknown[0]}: unknown parameter; accepted: {', '.join(ACCEPTED_KEYS)}"
         )
+    resolve_effects(params)
     design = resolve_design(params)
     op = OperatingPoint(**{k: params[k] for k in OPERATING_KEYS if params.get(k) is not None})
     fidelity = check_fidelity(params.get("fidelity") or "default")
@@ -108,6 +137,9 @@ class WiperModel:
     assembly: Assembly
     screen: PlateModes
     timings_s: dict[str, float]
+    effects: Effects = NO_EFFECTS
+    #: the rubber's frequency-dependent part (``viscoelastic`` effect), else None
+    frequency_dependence: FrequencyDependence | None = None
 
 
 def build_wiper(
@@ -116,19 +148,30 @@ def build_wiper(
     fidelity: str,
     *,
     drive_stiffness_n_m_per_rad: float = L.DRIVE_STIFFNESS_N_M_PER_RAD,
+    effects: Effects = NO_EFFECTS,
+    reuse_preload: bool = False,
 ) -> WiperModel:
-    """Preload the section, linearise, reduce, and assemble the wiper on the glass."""
+    """Preload the section, linearise, reduce, and assemble the wiper on the glass.
+
+    ``effects`` (``fem.effects``) hook in where their physics lives: the preload's friction
+    and rubber modulus, the contact law of the assembly, the rubber's frequency dependence.
+    With no effect active the base code path runs unchanged. ``reuse_preload`` takes the
+    preload from an in-process cache keyed by all its inputs (same result, seconds saved when
+    one condition is evaluated repeatedly, e.g. over effect strengths; off by default so
+    that timings measure the solve).
+    """
+    from fem import effects as fx
+
     t: dict[str, float] = {}
     t0 = time.perf_counter()
     smesh = blade_section(design, fidelity)
     t["mesh_s"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    pre = solve_preload(
-        smesh,
-        operating.arm_force_n / L.BLADE_LENGTH_M,
-        operating.friction_coefficient,
-        sliding_sign=-operating.stroke,
-        penalty_factor=operating.penalty_factor,
+    solve = _preload if reuse_preload else _preload.__wrapped__
+    pre = solve(
+        design, fidelity, operating.arm_force_n / L.BLADE_LENGTH_M,
+        fx.preload_friction(effects, operating), -operating.stroke, operating.penalty_factor,
+        fx.rubber_modulus_scale(effects, operating),
     )
     t["preload_s"] = time.perf_counter() - t0
     t0 = time.perf_counter()
@@ -145,51 +188,111 @@ def build_wiper(
         speed_rad_s=operating.speed_rad_s,
         friction_slope_s_m=operating.friction_slope_s_m,
         transverse_damping=operating.transverse_damping,
+        contact_law=fx.contact_law(effects, operating, smesh, pre),
     )
+    fd = None
+    if effects.viscoelastic:
+        fd = FrequencyDependence(
+            R=fx.rubber_stiffness(blade, pre, asm.n_dofs, asm.slices["blade"],
+                                  fx.rubber_modulus_scale(effects, operating)),
+            exponent=fx.viscoelastic_exponent(effects.viscoelastic),
+        )
     t["assembly_s"] = time.perf_counter() - t0
-    return WiperModel(design, operating, fidelity, pre, blade, tree, asm, screen, t)
+    return WiperModel(design, operating, fidelity, pre, blade, tree, asm, screen, t,
+                      effects=effects, frequency_dependence=fd)
+
+
+@functools.lru_cache(maxsize=32)
+def _preload(design: BladeDesign, fidelity: str, line_load_n_m: float, mu: float,
+             sliding_sign: int, penalty_factor: float, rubber_modulus_scale: float) -> Preload:
+    """The preload, memoised on its inputs (all values, so the result is the same).
+
+    Why: the preload is most of an evaluation's time (coarse: 9 of 15 s) and the effects
+    that act after it (Stribeck, viscoelastic, curved glass) and repeated evaluations of
+    one condition (the reconciliation's strength grids) reuse it. The returned object is
+    shared: it must not be modified (nothing does; it is a frozen dataclass).
+    """
+    return solve_preload(
+        blade_section(design, fidelity), line_load_n_m, mu, sliding_sign=sliding_sign,
+        penalty_factor=penalty_factor, rubber_modulus_scale=rubber_modulus_scale,
+    )
 
 
 def projection_basis(
-    model: WiperModel, *, static_correction: bool = True, friction_correction: bool = False
+    model: WiperModel,
+    *,
+    static_correction: bool = True,
+    friction_correction: bool = False,
+    contact_correction: bool = True,
+    cutoff_hz: float | None = None,
 ) -> RealModes:
-    """Real modes of the frictionless symmetric system up to the documented cutoff, corrected.
+    """Real modes of the frictionless symmetric system up to the documented cutoff, enriched.
 
     Rule (``fem.cea.projection_cutoff_hz``): modes up to ``max(3 f_high, f_high + 500 Hz)``,
-    1.5 kHz for the 0-500 Hz band. The friction terms act on a few DOFs at the lip tip, and
-    their effect on the in-band modes lives partly in high modes the cutoff drops: on the
-    baseline the friction-velocity damping of the 11 Hz mode came out 7 % low. So the basis is
-    enriched, as in modal-acceleration methods, by the static responses ``K_sym^-1 C phi`` and
-    ``K_sym^-1 K_friction phi`` of every in-band mode ``phi``, then made M-orthonormal and
-    diagonalised again (Rayleigh-Ritz: the result is still a set of real modes of ``K_sym``,
-    ``M`` in that enlarged subspace). Checked against the full unsymmetric solve in the tests
-    and the benchmark.
+    1.5 kHz for the 0-500 Hz band, enriched (as in modal-acceleration and residual-flexibility
+    methods) with static vectors ``K_sym^-1 F``, then made M-orthonormal and diagonalised again
+    (Rayleigh-Ritz: the result is a set of real modes of ``K_sym``, ``M`` in the enlarged
+    subspace):
+
+    * ``contact_correction`` (default on): ``F`` = every row of the contact interface (normal
+      gap, tangential and axial displacement at every contact point and station), i.e. the
+      static response to a unit force at each contact freedom. Every friction term of the
+      assembly acts through those rows (``K_friction = G_t^T (s mu W k) G_gap``, the damping
+      terms on ``G_t`` and ``G_ax``), so the basis then spans the static part of every
+      friction force exactly. Why it is needed: the friction force follows the normal force
+      ``k_n gap`` with the stiff contact penalty, and on real modes alone the gap of a mode is
+      resolved badly (a small difference multiplied by ``k_n``): projected without these
+      vectors the baseline showed spurious unstable roots at 140-340 Hz. With them every
+      unstable root in 0-500 Hz agreed with the full unsymmetric solve to 1e-4 or better
+      (model card, section 6, table of bases).
+    * ``static_correction`` (default on): ``F = C phi`` for every in-band mode ``phi`` (the
+      structural damping is not proportional across the components).
+    * ``friction_correction`` (default off): ``F = K_friction phi`` (contained in the contact
+      vectors; kept for the comparison table).
+
+    ``cutoff_hz`` overrides the rule (for convergence studies).
     """
     A = model.assembly
-    cutoff = projection_cutoff_hz(model.operating.band_high_hz)
-    modes = modes_up_to(A.K_sym, A.M, cutoff)
-    if not static_correction:
+    cutoff = projection_cutoff_hz(model.operating.band_high_hz) if cutoff_hz is None else cutoff_hz
+    modes = modes_up_to(A.K_sym, A.M, float(cutoff))
+    inband = modes.shapes[:, modes.frequency_hz <= model.operating.band_high_hz]
+    loads = []
+    if static_correction:
+        loads.append(A.C @ inband)
+    if friction_correction:
+        loads.append(A.K_friction @ inband)
+    if contact_correction and A.contact_rows is not None:
+        loads.append(A.contact_rows.T.toarray())
+    if not loads:
         return modes
+    return enrich_basis(A.K_sym, A.M, modes, np.column_stack(loads))
+
+
+def enrich_basis(K_sym, M, modes: RealModes, loads: np.ndarray) -> RealModes:
+    """Rayleigh-Ritz on the modes plus the static responses ``K_sym^-1 loads``.
+
+    Each static vector is M-orthogonalised against the modes (twice, for rounding) and scaled
+    to unit M-norm before the rank is decided (loads of very different size, e.g. ``C phi``
+    and ``K_friction phi``, would otherwise hide each other); directions with a Gram
+    eigenvalue below ``1e-10`` are dropped as linearly dependent.
+    """
     from scipy.linalg import eigh
     from scipy.sparse.linalg import splu
 
-    inband = modes.shapes[:, modes.frequency_hz <= model.operating.band_high_hz]
-    lu = splu(A.K_sym.tocsc())
-    loads = [A.C @ inband] + ([A.K_friction @ inband] if friction_correction else [])
-    X = lu.solve(np.column_stack(loads))
+    X = splu(K_sym.tocsc()).solve(np.asarray(loads, dtype=float))
     Phi = modes.shapes
-    for _ in range(2):  # project out the modes (M-orthogonal complement), twice for rounding
-        X = X - Phi @ (Phi.T @ (A.M @ X))
-    # M-orthonormal basis of the corrections: SVD of the Cholesky-free form X^T M X
-    G = X.T @ (A.M @ X)
+    for _ in range(2):
+        X = X - Phi @ (Phi.T @ (M @ X))
+    norms = np.sqrt(np.abs(np.einsum("ij,ij->j", X, M @ X)))
+    X = X[:, norms > 0] / norms[norms > 0]
+    G = X.T @ (M @ X)
     w, U = eigh(0.5 * (G + G.T))
-    keep = w > 1e-12 * w.max()
+    keep = w > 1e-10 * w.max()
     Q = np.column_stack([Phi, X @ (U[:, keep] / np.sqrt(w[keep]))])
-    Kq = Q.T @ (A.K_sym @ Q)
-    Mq = Q.T @ (A.M @ Q)
+    Kq = Q.T @ (K_sym @ Q)
+    Mq = Q.T @ (M @ Q)
     lam, Y = eigh(0.5 * (Kq + Kq.T), 0.5 * (Mq + Mq.T))
-    shapes = Q @ Y
-    return RealModes(frequency_hz=np.sqrt(np.abs(lam)) / (2 * np.pi), shapes=shapes, n_rigid=0)
+    return RealModes(frequency_hz=np.sqrt(np.abs(lam)) / (2 * np.pi), shapes=Q @ Y, n_rigid=0)
 
 
 def _shift_invert(K, M, k: int, sigma: float, op=None) -> tuple[np.ndarray, np.ndarray]:
@@ -231,12 +334,20 @@ def analyze(parameters: Mapping[str, Any] | None = None, **kwargs: Any) -> dict[
 
     Keys: ``parameters``, ``modes`` (one record per complex mode in the band), the scalars of
     :func:`evaluate`, and ``verification`` when ``verify`` is true.
+
+    ``effects`` (mapping name -> strength, or the flat ``effect_<name>`` keys) switches on
+    effects of ``fem.effects``. With ``viscoelastic`` the operators depend on frequency: each
+    projected root is iterated on its own frequency and the unstable ones are confirmed by
+    full solves at their own frequency (``verification``, if asked, compares the projection
+    with the full solve at the reference operators).
     """
     params = {**(parameters or {}), **kwargs}
     confirm = bool(params.pop("confirm", True))
+    reuse = bool(params.pop("reuse_preload", False))
     design, op, fidelity, verify = split_parameters(params)
+    effects = resolve_effects(params)
     t_all = time.perf_counter()
-    model = build_wiper(design, op, fidelity)
+    model = build_wiper(design, op, fidelity, effects=effects, reuse_preload=reuse)
     t = dict(model.timings_s)
     t0 = time.perf_counter()
     basis = projection_basis(model)
@@ -245,17 +356,28 @@ def analyze(parameters: Mapping[str, Any] | None = None, **kwargs: Any) -> dict[
     A = model.assembly
     cm: ComplexModes = complex_modes_projected(A.M, A.C, A.K, basis, band_hz=op.band_hz,
                                                return_shapes=False)
+    fd = model.frequency_dependence
+    if fd is not None:
+        from fem.effects import complex_modes_frequency_dependent
+
+        cm, _ = complex_modes_frequency_dependent(A, fd, basis, cm)
     t["cea_s"] = time.perf_counter() - t0
     projected = cm
     if confirm:
         t0 = time.perf_counter()
-        cm = confirm_unstable(A, cm)
+        if fd is not None:
+            from fem.effects import confirm_frequency_dependent
+
+            cm = confirm_frequency_dependent(A, fd, cm)
+        else:
+            cm = confirm_unstable(A, cm)
         t["confirm_s"] = time.perf_counter() - t0
     records = cm.to_records()
     # overdamped roots (damping ratio > 1: no oscillation) are not modes; counted, not listed
     modes = [m for m in records if m["damping_ratio"] <= 1.0]
     out: dict[str, Any] = {
-        "parameters": {**design.to_dict(), **op.to_dict(), "fidelity": fidelity},
+        "parameters": {**design.to_dict(), **op.to_dict(), "fidelity": fidelity,
+                       "effects": effects.active},
         "modes": modes,
         "n_overdamped_roots": len(records) - len(modes),
         **_scalars(model, cm, basis),
@@ -274,28 +396,33 @@ def analyze(parameters: Mapping[str, Any] | None = None, **kwargs: Any) -> dict[
 def confirm_unstable(A: Assembly, cm: ComplexModes, *, n: int = 8) -> ComplexModes:
     """Replace every projected unstable root by the nearest root of the full unsymmetric solve.
 
-    Why: with the stiff contact penalty the projection on truncated real modes produces
-    spurious unstable roots above 100 Hz (on the baseline at default fidelity six of them,
-    real parts up to 215 1/s, where the full solve has only damped roots), while it is
-    accurate for the chatter-band roots. Each unstable root costs one sparse shift-invert solve
-    of the full quadratic problem near it; stable roots are kept as projected. Two projected
-    roots that land on the same full root are merged.
+    Why: the verdict "unstable" is what users act on, so it is never left to a reduced
+    model alone. With the default basis (real modes, damping corrections and the static
+    responses to every contact row, :func:`projection_basis`) the projection agrees with the
+    full solve to about 1e-6 on the baseline; with a thinner basis (real modes only) it
+    produced spurious unstable roots above 100 Hz, and this step is the safety net for
+    designs where the basis is not as good. Each unstable root costs one sparse shift-invert
+    solve of the full quadratic problem near it; stable roots are kept as projected. Two
+    confirmed roots that land on the same full root (equal to 1e-6: two solves of one root
+    differ by about 1e-9) are merged.
     """
     if cm.unstable_count == 0:
         return cm
     from fem.cea import complex_modes_full
 
     lam = cm.eigenvalues.copy()
+    replaced = np.zeros(len(lam), bool)
     for i in np.nonzero(cm.unstable)[0]:
         full = complex_modes_full(A.M, A.C, A.K, near_hz=lam[i].imag / (2 * np.pi), n=n,
                                   shift_real_part=float(lam[i].real), return_shapes=False)
         if len(full):
             lam[i] = full.eigenvalues[np.argmin(np.abs(full.eigenvalues - lam[i]))]
+            replaced[i] = True
     # merge duplicates (two projected roots mapped onto one full root)
     keep = np.ones(len(lam), bool)
-    for i in range(len(lam)):
-        for j in range(i):
-            if keep[j] and abs(lam[i] - lam[j]) <= 1e-9 * abs(lam[j]):
+    for i in np.nonzero(replaced)[0]:
+        for j in np.nonzero(replaced[:i])[0]:
+            if keep[j] and abs(lam[i] - lam[j]) <= 1e-6 * abs(lam[j]):
                 keep[i] = False
     lam = lam[keep]
     lam = lam[np.argsort(lam.imag)]
@@ -308,6 +435,7 @@ def _scalars(model: WiperModel, cm: ComplexModes, basis: RealModes) -> dict[str,
     dom = s["dominant_frequency_hz"]
     return {
         "instability_index": float(s["instability_index"]),
+        "chatter_index": None if s["chatter_index"] is None else float(s["chatter_index"]),
         "unstable_count": int(s["unstable_count"]),
         "dominant_frequency_hz": None if dom is None else float(dom),
         "max_real_root": None if s.get("max_real_root") is None else float(s["max_real_root"]),
@@ -335,6 +463,14 @@ def evaluate(parameters: Mapping[str, Any] | None = None, **kwargs: Any) -> dict
                                                      "verification")}
     least = max(res["modes"], key=lambda m: m["real_part"]) if res["modes"] else None
     rec["least_stable_frequency_hz"] = None if least is None else least["frequency_hz"]
+    # every unstable mode (measured peaks are paired with the nearest, studies/reconcile)
+    rec["unstable_frequencies_hz"] = [float(m["frequency_hz"]) for m in res["modes"]
+                                      if m["unstable"]]
+    # Every complex mode of the band, as two aligned lists (stored as JSON text in a study):
+    # companion targets and the pairing of measured peaks are computed from these after the
+    # sweep, without re-running the FE model (docs/surrogate.md, docs/reconcile.md).
+    rec["mode_frequencies_hz"] = [float(m["frequency_hz"]) for m in res["modes"]]
+    rec["mode_real_parts"] = [float(m["real_part"]) for m in res["modes"]]
     for k, v in res["timings_s"].items():
         rec[f"time_{k}"] = float(v)
     return rec
@@ -356,6 +492,9 @@ evaluate.parameter_ranges = {  # type: ignore[attr-defined]
     "transverse_damping": (True, False),
     "verify": (True, False),
     "confirm": (True, False),
+    "reuse_preload": (True, False),
+    # effect strengths (fem.effects.LIBRARY: unit and meaning), flat or as effects={...}
+    **{f"effect_{e.name}": (0.0, e.max_strength) for e in EFFECT_LIBRARY.values()},
 }
 
 

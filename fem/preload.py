@@ -103,11 +103,13 @@ def neo_hookean(F: np.ndarray, lam: np.ndarray, mu: np.ndarray):
 class _SectionSolid:
     """Internal force and tangent of the section in plane strain (vectorised kernels)."""
 
-    def __init__(self, smesh: SectionMesh):
+    def __init__(self, smesh: SectionMesh, rubber_modulus_scale: float = 1.0):
         self.basis = section_basis(smesh)
         self.B0, _ = _gradients(self.basis)  # (ne, nq, nloc, 9)
         steel = smesh.material == STEEL
         lr, mr = RUBBER.lame
+        if rubber_modulus_scale != 1.0:  # effect hook (fem.effects: rubber temperature)
+            lr, mr = lr * rubber_modulus_scale, mr * rubber_modulus_scale
         ls, ms = VERTEBRA_STEEL.lame
         ne, nq = self.basis.dx.shape
         self.lam = np.broadcast_to(np.where(steel, ls, lr)[:, None], (ne, nq)).copy()
@@ -155,6 +157,7 @@ def solve_preload(
     tol: float = 1e-7,
     max_newton: int = 40,
     max_total_newton: int = 800,
+    rubber_modulus_scale: float = 1.0,
 ) -> Preload:
     """Press the section onto the glass with ``line_load_n_m`` (N per m of blade) and slide it.
 
@@ -165,6 +168,9 @@ def solve_preload(
     is halved; after ``max_total_newton`` iterations, or below 1/512 of the load, the solve stops
     with ``converged = False`` and the state of the last converged load fraction
     (``load_fraction``): the record says so and sweeps can filter on it.
+    ``rubber_modulus_scale`` multiplies the rubber's Lame constants (``fem.effects``,
+    rubber temperature; 1 is the base model); the contact penalty is numerical and keeps
+    the reference modulus.
     """
     if not line_load_n_m > 0:
         raise InvalidParameter(f"arm_force_n: must be > 0, got line load {line_load_n_m:g} N/m")
@@ -172,7 +178,11 @@ def solve_preload(
         raise InvalidParameter(f"friction_coefficient: must be >= 0, got {friction_coefficient:g}")
     if sliding_sign not in (1, -1):
         raise InvalidParameter(f"sliding_sign: accepted values are +1 and -1, got {sliding_sign}")
-    solid = _SectionSolid(smesh)
+    if not (0.05 <= rubber_modulus_scale <= 20.0):
+        raise InvalidParameter(
+            f"rubber_modulus_scale: accepted range is 0.05 to 20, got {rubber_modulus_scale:g}"
+        )
+    solid = _SectionSolid(smesh, rubber_modulus_scale)
     basis = solid.basis
     n = basis.N
     nd = basis.nodal_dofs
@@ -374,6 +384,24 @@ def _spacing(y: np.ndarray) -> np.ndarray:
     t[order[:-1]] += seg / 2
     t[order[1:]] += seg / 2
     return np.maximum(t, 1e-5)
+
+
+def material_tangent(smesh: SectionMesh, preload: Preload,
+                     rubber_modulus_scale: float = 1.0) -> np.ndarray:
+    """The preload's tangent without its initial-stress term: ``A - delta_ik S_JL``.
+
+    ``dP/dF = delta_ik S_JL + F_iI C_IJKL F_kK``: the first term is the static stress ``S``
+    (second Piola-Kirchhoff), fixed by equilibrium with the load; the second is the
+    material's incremental stiffness. What a frequency-dependent modulus scales
+    (``fem.effects``, viscoelastic rubber) is the second only. ``rubber_modulus_scale`` must
+    be the one the preload was solved with. Shape (ne, nq, 9, 9), flattened as the tangent.
+    """
+    solid = _SectionSolid(smesh, rubber_modulus_scale)
+    _, _, A, F = solid.state(preload.u)
+    P, _ = neo_hookean(F, solid.lam, solid.mu)
+    S = np.linalg.solve(F, P)  # F^-1 P
+    G = np.einsum("ik,...JL->...iJkL", np.eye(3), S)
+    return A - G.reshape(*S.shape[:-2], 9, 9)
 
 
 def preloaded_operators(smesh: SectionMesh, preload: Preload):

@@ -75,7 +75,13 @@ def test_evaluate_is_deterministic_and_flat():
     a, b = evaluate(p), evaluate(**p)
     for k in ("instability_index", "unstable_count", "dominant_frequency_hz", "attack_angle_deg"):
         assert a[k] == b[k]
-    assert all(not isinstance(v, dict | list) for v in a.values())
+    # flat: scalars, except the two aligned per-mode lists (stored as JSON text by doe)
+    lists = {k for k, v in a.items() if isinstance(v, list)}
+    assert lists == {"mode_frequencies_hz", "mode_real_parts", "unstable_frequencies_hz"}
+    assert all(not isinstance(v, dict) for v in a.values())
+    assert len(a["mode_frequencies_hz"]) == len(a["mode_real_parts"]) > 0
+    assert max(a["mode_real_parts"]) == a["instability_index"]
+    assert a["mode_frequencies_hz"] == b["mode_frequencies_hz"]
     json.dumps(a)
 
 
@@ -103,19 +109,22 @@ def test_no_instability_without_friction_and_negative_damping_from_the_slope():
 
 
 def test_projection_against_full_unsymmetric_solve():
-    """The projected chatter root is within 0.6 % in frequency of the full solve (real part
-    within 15 %, measured 12 % at coarse); spurious projected roots above 100 Hz exist (the
-    reason for the confirmation step) and every reported unstable root is a full-solve root."""
+    """With the contact vectors in the basis (``fem.pipeline.projection_basis``) every
+    projected unstable root is within 0.5 % in frequency and 5 % in real part of the full
+    solve and unstable there too (measured at coarse: 6e-7 / 2e-5; the old basis without
+    them had spurious roots above 100 Hz), and every reported unstable root is a full-solve
+    root."""
     res = analyze(fidelity="coarse", verify=True)
     ver = res["verification"]
-    chatter = min(ver, key=lambda v: v["frequency_hz_full"])
-    assert abs(chatter["frequency_hz_projected"] / chatter["frequency_hz_full"] - 1) < 0.006
-    assert abs(chatter["real_part_projected"] / chatter["real_part_full"] - 1) < 0.15
-    assert any(not v["unstable_full"] for v in ver)  # the projection alone is not enough
+    assert ver
+    for v in ver:
+        assert v["unstable_full"], v
+        assert abs(v["frequency_hz_projected"] / v["frequency_hz_full"] - 1) < 0.005
+        assert abs(v["real_part_projected"] / v["real_part_full"] - 1) < 0.05
     confirmed = sorted(m["frequency_hz"] for m in res["modes"] if m["unstable"])
     full = sorted(v["frequency_hz_full"] for v in ver if v["unstable_full"])
-    np.testing.assert_allclose(confirmed, full, rtol=1e-9)
-    assert res["projected_unstable_count"] > res["unstable_count"]
+    np.testing.assert_allclose(confirmed, full, rtol=1e-6)  # two ARPACK runs, other shifts
+    assert res["projected_unstable_count"] == res["unstable_count"]
 
 
 @pytest.mark.parametrize(

@@ -46,3 +46,28 @@ def test_resolve_model_names():
         resolve_model("fem")
     with pytest.raises(InvalidParameter, match="cannot be imported"):
         resolve_model("no_such_module_xyz:evaluate")
+
+
+def test_fem_evaluate_offers_the_fe_effect_library_as_candidates():
+    from fem.effects import LIBRARY
+
+    model = resolve_model("fem:evaluate")
+    assert set(model.effects) == set(LIBRARY)
+    for name, spec in model.effects.items():
+        assert spec.bounds == (0.0, LIBRARY[name].max_strength)
+    assert model.fixed["fidelity"] == "coarse"
+
+
+def test_records_mode_lists_are_passed_on():
+    def evaluate(p):
+        return {"instability_index": 3.0, "dominant_frequency_hz": 37.0,
+                "unstable_frequencies_hz": [11.5, 37.0], "mode_frequencies_hz": [11.5, 20.0, 37.0],
+                "least_stable_frequency_hz": 37.0}
+
+    model = EvaluatorModel(evaluate)
+    rows = pd.DataFrame({"glass": ["wet"], "speed_rad_s": [1.8], "arm_force_n": [10.0],
+                         "friction_coefficient": [0.9], "kind": ["chatter_peak"]})
+    p = model.predict(rows, {}, {})
+    assert p["unstable_frequencies_hz"].iloc[0] == (11.5, 37.0)
+    assert p["mode_frequencies_hz"].iloc[0] == (11.5, 20.0, 37.0)
+    assert p["least_stable_frequency_hz"].iloc[0] == 37.0

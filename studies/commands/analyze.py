@@ -2,7 +2,10 @@
 
 With ``--mu-sweep LO:HI:N`` the analysis is repeated over the friction coefficient and the
 eigenvalue loci (frequency and real part of each mode against mu) are printed as JSON and
-written as CSV (``--csv``): the mode-coupling picture.
+written as CSV (``--csv``): the mode-coupling picture. ``--frozen-preload`` solves the static
+state once (at ``--reference-mu``, default the operating point's friction coefficient) and
+varies mu only in the linearised sliding terms, with modes tracked by MAC (``fem.loci``); mu
+may then go up to 10.
 """
 
 from __future__ import annotations
@@ -40,6 +43,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--mu-sweep", default=None, metavar="LO:HI:N",
                         help="eigenvalue loci over N friction coefficients from LO to HI")
     parser.add_argument("--csv", default=None, metavar="FILE", help="loci CSV (with --mu-sweep)")
+    parser.add_argument("--frozen-preload", action="store_true",
+                        help="with --mu-sweep: preload solved once, mu varied in the sliding "
+                             "terms only; modes tracked by MAC")
+    parser.add_argument("--reference-mu", type=number("reference_mu"), default=None,
+                        metavar="MU", help="with --frozen-preload: mu of the static state "
+                                           "(default: the operating point's)")
 
 
 def _parameters(args: argparse.Namespace) -> dict:
@@ -52,7 +61,8 @@ def _parameters(args: argparse.Namespace) -> dict:
     return p
 
 
-def parse_sweep(text: str) -> list[float]:
+def parse_sweep(text: str, hi_max: float = 3.0) -> list[float]:
+    """``LO:HI:N`` -> N values; ``hi_max`` 3 (the friction range), 10 with a frozen preload."""
     parts = text.split(":")
     try:
         lo, hi, n = float(parts[0]), float(parts[1]), int(parts[2])
@@ -60,9 +70,9 @@ def parse_sweep(text: str) -> list[float]:
             raise ValueError
     except (ValueError, IndexError):
         raise InvalidParameter(f"mu_sweep: expected LO:HI:N, e.g. 0:2:41, got {text!r}") from None
-    if not (0 <= lo < hi <= 3) or not (2 <= n <= 401):
+    if not (0 <= lo < hi <= hi_max) or not (2 <= n <= 401):
         raise InvalidParameter(
-            f"mu_sweep: need 0 <= LO < HI <= 3 and 2 <= N <= 401, got {text!r}"
+            f"mu_sweep: need 0 <= LO < HI <= {hi_max:g} and 2 <= N <= 401, got {text!r}"
         )
     return [lo + (hi - lo) * i / (n - 1) for i in range(n)]
 
@@ -72,11 +82,21 @@ def run(args: argparse.Namespace) -> int:
 
     p = _parameters(args)
     split_parameters(p)  # validate everything before any work
+    if (args.frozen_preload or args.reference_mu is not None) and not args.mu_sweep:
+        raise InvalidParameter("frozen_preload: --frozen-preload and --reference-mu need "
+                               "--mu-sweep")
+    if args.reference_mu is not None and not args.frozen_preload:
+        raise InvalidParameter("reference_mu: needs --frozen-preload")
     if args.mu_sweep:
         from fem.loci import eigenvalue_loci, write_loci_csv
 
-        mus = parse_sweep(args.mu_sweep)
-        loci = eigenvalue_loci(p, mus)
+        mus = parse_sweep(args.mu_sweep, 10.0 if args.frozen_preload else 3.0)
+        if args.reference_mu is not None and not 0 <= args.reference_mu <= 3:
+            raise InvalidParameter(
+                f"reference_mu: accepted range 0 to 3, got {args.reference_mu:g}"
+            )
+        loci = eigenvalue_loci(p, mus, frozen_preload=args.frozen_preload,
+                               reference_mu=args.reference_mu)
         if args.csv:
             write_loci_csv(loci, args.csv)
         print_json(loci)

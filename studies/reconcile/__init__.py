@@ -8,7 +8,7 @@ measurements (:mod:`.synthesize`), the workflow (:mod:`.workflow`) and the repor
 (:mod:`.report`). See docs/reconcile.md.
 """
 
-from studies.reconcile.fe_model import EvaluatorModel, resolve_model
+from studies.reconcile.fe_model import EvaluatorModel, fem_effect_specs, resolve_model
 from studies.reconcile.measurements import (
     SCHEMA_COLUMNS,
     convert_reference,
@@ -35,6 +35,7 @@ __all__ = [
     "CachedModel",
     "EffectSpec",
     "EvaluatorModel",
+    "fem_effect_specs",
     "Fit",
     "ForwardModel",
     "ReconcileOptions",

@@ -5,9 +5,12 @@ the FE pipeline speaks one design point at a time (``evaluate(parameters) -> rec
 adapter builds each row's parameter mapping, evaluates each distinct point once (through
 an injected ``map``, so serial, joblib and dask share one path) and reads the record.
 
-The FE effect library is not wired yet: pass ``effects`` (name -> EffectSpec); their
-strengths reach the evaluator as ``parameters["effects"] = {name: strength}`` and only
-when non-zero, so strength 0 is the base model exactly.
+Effects (name -> EffectSpec) reach the evaluator as ``parameters["effects"] = {name:
+strength}`` and only when non-zero, so strength 0 is the base model exactly. For
+``fem:evaluate`` the candidates are the FE effect library (``fem.effects.LIBRARY``,
+:func:`fem_effect_specs`); the record's ``unstable_frequencies_hz`` (every unstable mode)
+is what measured peaks are paired with, and ``mode_frequencies_hz`` / ``least_stable_
+frequency_hz`` are passed on when present.
 """
 
 from __future__ import annotations
@@ -22,9 +25,17 @@ import pandas as pd
 from chatter import InvalidParameter
 from studies.reconcile.model import EffectSpec, ForwardModel, check_effects, check_params
 
-__all__ = ["EvaluatorModel", "resolve_model"]
+__all__ = ["EvaluatorModel", "fem_effect_specs", "resolve_model"]
 
 Record = Mapping[str, object]
+
+
+def fem_effect_specs() -> dict[str, EffectSpec]:
+    """The FE effect library as reconciliation candidates (imports ``fem.effects`` only)."""
+    from fem.effects import LIBRARY
+
+    return {e.name: EffectSpec(e.name, e.max_strength, e.description, e.unit, e.signature)
+            for e in LIBRARY.values()}
 
 
 def _unstable_from_record(record: Record) -> tuple[float, ...]:
@@ -131,6 +142,8 @@ class EvaluatorModel:
             "dominant_frequency_hz": np.full(n, np.nan),
             "instability_index": np.full(n, np.nan),
             "unstable_frequencies_hz": [()] * n,
+            "mode_frequencies_hz": [()] * n,
+            "least_stable_frequency_hz": np.full(n, np.nan),
             "frequency_hz": np.full(n, np.nan),
         }
         for i, k in enumerate(keys):
@@ -144,6 +157,11 @@ class EvaluatorModel:
             out["dominant_frequency_hz"][i] = np.nan if f is None else float(f)
             out["instability_index"][i] = float(rec.get("instability_index", np.nan))
             out["unstable_frequencies_hz"][i] = _unstable_from_record(rec)
+            modes = rec.get("mode_frequencies_hz")
+            if modes is not None:
+                out["mode_frequencies_hz"][i] = tuple(float(f) for f in modes)
+            least = rec.get("least_stable_frequency_hz")
+            out["least_stable_frequency_hz"][i] = np.nan if least is None else float(least)
         return pd.DataFrame(out, index=conditions.index)
 
 
@@ -165,4 +183,7 @@ def resolve_model(spec: str) -> ForwardModel:
             f"model {spec!r}: cannot be imported ({type(exc).__name__}: {exc}); "
             "try --model toy"
         ) from exc
+    if spec == "fem:evaluate":  # the FE effect library; one preload per condition reused
+        return EvaluatorModel(evaluate, effects=fem_effect_specs(),
+                              fixed={"fidelity": "coarse", "reuse_preload": True}, name=spec)
     return EvaluatorModel(evaluate, fixed={"fidelity": "coarse"}, name=spec)
