@@ -446,6 +446,12 @@ def _scalars(model: WiperModel, cm: ComplexModes, basis: RealModes) -> dict[str,
         "preload_load_fraction": float(model.preload.load_fraction),
         "self_contact_force_n": float(model.preload.self_contact_force_n_m * L.BLADE_LENGTH_M),
         "converged": bool(model.preload.converged),
+        # The CEA linearises about steady sliding; a positive real root means that state is
+        # itself statically unstable (divergence: the lip does not slide steadily), and the
+        # complex roots about it are then a property of an equilibrium the wiper never
+        # sits in. Reported, never hidden; surrogates leave such points out (counted).
+        "steady_sliding_stable": not (s.get("max_real_root") is not None
+                                      and float(s["max_real_root"]) > 0.0),
         "n_projection_modes": int(len(basis.frequency_hz)),
         "dofs": int(model.assembly.n_dofs),
     }

@@ -55,8 +55,9 @@ N_MAX = 2000
 """Most points an exact GP is fitted on (see :mod:`surrogate.subset` and docs/surrogate.md)."""
 
 _SIGNED_TARGETS = {"instability_index": 0.0, "chatter_index": 0.0}
-TRUST_COLUMN = "converged"
-"""Boolean output column marking results the evaluator trusts (see :func:`training_data`)."""
+TRUST_COLUMNS = ("converged", "steady_sliding_stable")
+"""Boolean output columns with which an evaluator marks results it stands behind (see
+:func:`training_data`); a column a study does not have is ignored."""
 
 
 def default_threshold(target: str) -> float | None:
@@ -82,20 +83,35 @@ class TrainingData:
         return len(self.y)
 
 
+def trusted_rows(
+    results: pd.DataFrame, trust_column: str | tuple[str, ...] | None = TRUST_COLUMNS
+) -> np.ndarray:
+    """Boolean mask: every present trust column true (True everywhere for ``None``)."""
+    cols = () if trust_column is None else (
+        (trust_column,) if isinstance(trust_column, str) else tuple(trust_column))
+    mask = np.ones(len(results), dtype=bool)
+    for col in cols:
+        if col in results.columns:
+            mask &= results[col].map(lambda v: v is True or v == 1).to_numpy(dtype=bool)
+    return mask
+
+
 def training_data(
     results: pd.DataFrame,
     encoder: InputEncoder,
     target: str,
     *,
-    trust_column: str | None = TRUST_COLUMN,
+    trust_column: str | tuple[str, ...] | None = TRUST_COLUMNS,
 ) -> TrainingData:
     """Usable, de-duplicated training points of ``target`` from a results table.
 
-    ``trust_column`` names a boolean output with which the evaluator marks results it does
-    not stand behind (``fem.evaluate``: ``converged`` is false when the preload stopped short
-    of the full arm force, so the modes belong to a lighter load than the point asked for).
-    Rows where it is false are excluded and counted in ``n_untrusted``; a study without the
-    column, or ``trust_column=None``, keeps every ok row.
+    ``trust_column`` names the boolean outputs with which the evaluator marks results it
+    does not stand behind (``fem.evaluate``: ``converged`` is false when the preload stopped
+    short of the full arm force, so the modes belong to a lighter load than the point asked
+    for; ``steady_sliding_stable`` is false when the sliding state itself diverges
+    statically, so its complex roots describe an equilibrium the wiper never sits in). Rows
+    where any of them is false are excluded and counted in ``n_untrusted``; columns a study
+    does not have are ignored; ``trust_column=None`` keeps every ok row.
     """
     if target not in results.columns:
         numeric = [
@@ -115,10 +131,9 @@ def training_data(
         ok &= (results["status"] == "ok").to_numpy()
     n_failed = int((~ok).sum())
     n_untrusted = 0
-    if trust_column is not None and trust_column in results.columns:
-        trusted = results[trust_column].map(lambda v: v is True or v == 1).to_numpy(dtype=bool)
-        n_untrusted = int((ok & ~trusted).sum())
-        ok &= trusted
+    trusted = trusted_rows(results, trust_column)
+    n_untrusted = int((ok & ~trusted).sum())
+    ok &= trusted
     X = results.loc[ok, encoder.names].reset_index(drop=True)
     y = values[ok]
     Z = encoder.transform(X) if len(X) else np.empty((0, encoder.n_features))
@@ -232,7 +247,7 @@ def fit_study(
     gates: Gates | None = None,
     run_validation: bool = True,
     write: bool = True,
-    trust_column: str | None = TRUST_COLUMN,
+    trust_column: str | tuple[str, ...] | None = TRUST_COLUMNS,
 ) -> tuple[StudySurrogate, ValidationReport | None]:
     """Fit (and validate) a GP of ``target`` over a study's free parameters.
 
@@ -287,7 +302,8 @@ def fit_study(
         "n_rows": data.n_rows,
         "n_failed": data.n_failed,
         "n_untrusted": data.n_untrusted,
-        "trust_column": trust_column,
+        "trust_columns": [] if trust_column is None else (
+            [trust_column] if isinstance(trust_column, str) else list(trust_column)),
         "n_duplicates": data.n_duplicates,
         "n_used": data.n_used,
         "n_train": len(y),
@@ -375,9 +391,7 @@ def refine_study(
             return np.full(len(points), np.nan)
         vals = pd.to_numeric(res[target], errors="coerce").to_numpy(dtype=float, copy=True)
         vals[(res["status"] != "ok").to_numpy()] = np.nan
-        if TRUST_COLUMN in res.columns:  # untrusted results are not boundary evidence
-            trusted = res[TRUST_COLUMN].map(lambda v: v is True or v == 1).to_numpy(dtype=bool)
-            vals[~trusted] = np.nan
+        vals[~trusted_rows(res)] = np.nan  # untrusted results are not boundary evidence
         return vals
 
     estimator = GPSurrogate(

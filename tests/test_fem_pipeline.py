@@ -85,6 +85,18 @@ def test_evaluate_is_deterministic_and_flat():
     json.dumps(a)
 
 
+def test_a_statically_divergent_sliding_state_is_flagged():
+    """A light arm on a wide, low neck (a point of the 13 Dec wiper sweep): the sliding state
+    has a positive real root (divergence), so its complex roots are flagged untrusted for the
+    surrogates; the baseline's sliding state is stable."""
+    p = {"fidelity": "coarse", "neck_width_mm": 1.32, "neck_height_mm": 0.90,
+         "shoulder_edge_mm": 0.12, "friction_coefficient": 0.48, "arm_force_n": 6.76}
+    r = evaluate(p)
+    assert r["converged"] and r["max_real_root"] > 0 and not r["steady_sliding_stable"]
+    base = evaluate(fidelity="coarse")
+    assert base["steady_sliding_stable"] and base["max_real_root"] < 0
+
+
 def test_unknown_parameter_is_refused():
     with pytest.raises(InvalidParameter, match="neck_widht_mm"):
         evaluate(neck_widht_mm=1.0)

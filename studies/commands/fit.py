@@ -37,9 +37,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="most points the hyperparameters are optimised on; frozen and "
                         "conditioned on all points beyond (default 500)")
     parser.add_argument("--include-untrusted", action="store_true",
-                        help="also fit rows the evaluator marks untrusted (converged false: "
-                        "the FE preload stopped short of the full arm force); left out and "
-                        "counted by default")
+                        help="also fit rows the evaluator marks untrusted (FE: converged "
+                        "false, the preload stopped short of the full arm force; "
+                        "steady_sliding_stable false, the sliding state diverges); left out "
+                        "and counted by default")
     parser.add_argument("--json", action="store_true", help="print the validation as JSON")
 
 
@@ -52,7 +53,7 @@ def run(args: argparse.Namespace) -> int:
     surrogate, report = fit_study(
         args.study, args.target, threshold=args.threshold, transform=args.transform,
         n_restarts=args.restarts, seed=args.seed, n_max=args.n_max,
-        n_hyper=args.n_hyper, trust_column=None if args.include_untrusted else "converged",
+        n_hyper=args.n_hyper, **({"trust_column": None} if args.include_untrusted else {}),
     )
     out = report.to_dict()
     if args.json:

@@ -180,12 +180,10 @@ def _morris_on_study(
 
 
 def _trusted(results: pd.DataFrame) -> pd.Series:
-    """Rows the evaluator stands behind (``surrogate.study.TRUST_COLUMN``, true if absent)."""
-    from surrogate.study import TRUST_COLUMN
+    """Rows the evaluator stands behind (``surrogate.study.TRUST_COLUMNS``; absent = true)."""
+    from surrogate.study import trusted_rows
 
-    if TRUST_COLUMN not in results.columns:
-        return pd.Series(True, index=results.index)
-    return results[TRUST_COLUMN].map(lambda v: v is True or v == 1).astype(bool)
+    return pd.Series(trusted_rows(results), index=results.index)
 
 
 def _write_agreement(reports: Path, target: str) -> dict[str, Any]:
