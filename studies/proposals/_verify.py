@@ -17,6 +17,7 @@ import pandas as pd
 
 from chatter import InvalidParameter
 from studies.proposals._objective import OutputConstraint, RobustObjective
+from surrogate.study import TRUST_COLUMNS
 
 __all__ = ["Runner", "summarize_verification", "verification_table", "verify_designs"]
 
@@ -61,10 +62,12 @@ def summarize_verification(
     ok = np.isfinite(y)
     if "status" in results.columns:
         ok &= (results["status"].astype(str) == "ok").to_numpy()
+    # trusted: the preload converged and the sliding state does not diverge statically
+    # (surrogate.study.TRUST_COLUMNS); a design is verified quiet only on trusted results
     converged = ok.copy()
-    if "converged" in results.columns:
-        conv = results["converged"].map(_truthy).to_numpy(dtype=bool)
-        converged &= conv
+    for col in TRUST_COLUMNS:
+        if col in results.columns:
+            converged &= results[col].map(_truthy).to_numpy(dtype=bool)
     rows = []
     for label in dict.fromkeys(row_labels):
         sel = row_labels == label
