@@ -99,14 +99,16 @@ def fit_study_surrogate(
 ) -> StudySurrogate:
     """Fit and validate a GP of ``target`` on a study's successful points.
 
-    ``study`` is a ``doe.Study`` or a study directory. Failed points, rows without a finite
-    ``target`` and duplicate inputs are dropped (counted in ``n_dropped``). The
-    classification gate is switched on for ``instability_index`` (threshold 0: stable or
-    not). With ``validate=False`` the model carries no verdict (and the gate refuses it).
+    ``study`` is a ``doe.Study`` or a study directory. The rows are selected as
+    ``surrogate.study.training_data`` does (failed, non-finite and untrusted rows dropped,
+    duplicates merged; counted in ``n_dropped``). The classification gate is switched on
+    for the signed targets (``instability_index``, ``chatter_index``: threshold 0). With
+    ``validate=False`` the model carries no verdict (and the gate refuses it).
     """
     import doe
     from surrogate.encoding import InputEncoder
     from surrogate.gp import GPSurrogate
+    from surrogate.study import default_threshold, training_data
     from surrogate.validation import MIN_POINTS
     from surrogate.validation import validate as validate_model
 
@@ -120,15 +122,10 @@ def fit_study_surrogate(
             f"target: {target!r} is not an output of {study.path}; outputs: {outputs}"
         )
     encoder = InputEncoder.from_space(study.space)
-    ok = results["status"].astype(str) == "ok"
-    y_all = pd.to_numeric(results[target], errors="coerce")
-    keep = ok & y_all.notna() & np.isfinite(y_all.astype(float))
-    table = results.loc[keep, encoder.names].reset_index(drop=True)
-    y = y_all[keep].to_numpy(dtype=float)
-    features = encoder.transform(table)
-    _, first = np.unique(np.round(features, 12), axis=0, return_index=True)
-    first = np.sort(first)
-    features, y = features[first], y[first]
+    # the surrogate package's selection: failed, non-finite and untrusted rows left out
+    # (the FE's unconverged preloads and divergent sliding states), duplicates merged
+    data = training_data(results, encoder, target)
+    features, y = data.Z, data.y
     n_dropped = len(results) - len(y)
     if len(y) < max(MIN_POINTS, encoder.n_features + 1):
         raise StudyError(
@@ -143,7 +140,7 @@ def fit_study_surrogate(
     model = estimator.fit(features, y)
     report = None
     if validate:
-        threshold = 0.0 if target == "instability_index" else None
+        threshold = default_threshold(target)
         report = validate_model(
             estimator, features, y, random_state=int(seed), threshold=threshold, fitted=model
         ).to_dict()
