@@ -8,13 +8,16 @@ offline and can be forwarded by mail), written atomically:
 - :func:`build_surrogate_page` - a surrogate validation report;
 - :func:`build_sensitivity_page` - sensitivity reports;
 - :func:`build_proposals_page` - a design-proposal report;
-- :func:`build_reconcile_page` - a reconciliation report.
+- :func:`build_reconcile_page` - a reconciliation report;
+- :func:`build_modes_page` - the per-mode results stored under a study's ``cea/`` (every
+  complex mode, friction loci, mode shapes; also part of the study page).
 
 The ``*_page`` functions take plain dicts (the JSON the studies write) and return a
 :class:`Page`, so they can be tested on small fixtures; ``build_*`` also read the files and
 write the HTML. plotly (the ``dashboards`` extra) is imported lazily. See docs/dashboards.md.
 """
 
+from dashboards._modes import build_modes_page, load_cea, modes_page
 from dashboards._page import Page, Section
 from dashboards._proposals import build_proposals_page, proposals_page
 from dashboards._reconcile import build_reconcile_page, reconcile_page
@@ -37,12 +40,15 @@ __all__ = [
     "BUILDERS",
     "Page",
     "Section",
+    "build_modes_page",
     "build_proposals_page",
     "build_reconcile_page",
     "build_sensitivity_page",
     "build_study_page",
     "build_surrogate_page",
     "build_sweep_page",
+    "load_cea",
+    "modes_page",
     "proposals_page",
     "reconcile_page",
     "sensitivity_page",

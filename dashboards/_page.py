@@ -39,7 +39,7 @@ header p{margin:4px 0 0 0;opacity:.85;font-size:.9em}
 nav{padding:8px 28px;background:#e8edf3;font-size:.9em}
 nav a{margin-right:14px;color:#23395d}
 main{padding:0 28px 40px 28px}
-section{background:#fff;margin:18px 0;padding:12px 20px;border-radius:6px;
+section{background:#fff;margin:18px 0;padding:12px 20px;border-radius:6px;overflow-x:auto;
 box-shadow:0 1px 3px rgba(0,0,0,.12)}
 section.absent{background:#f3f3f3;color:#555}
 h2{font-size:1.2em;color:#23395d}

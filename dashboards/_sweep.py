@@ -8,7 +8,7 @@ Sections, each present when its data exist and otherwise shown greyed out with t
   signed ``instability_index`` (blue damped, red growing, white at 0), unstable points
   drawn as outlined diamonds; the dominant chatter frequency of the unstable points over the
   same pairs; and the least stable mode of every design as frequency against real part,
-  the way the reference shows its results;
+  the way the reference shows its results (real part on a symmetric log scale);
 - **coverage**: the design as a scatter matrix coloured stable / unstable / failed / pending,
   so holes in the space and clusters of failures show at a glance;
 - **outputs**: count, range and median of every numeric output;
@@ -30,6 +30,7 @@ import numpy as np
 import pandas as pd
 
 from dashboards._page import Page, require_plotly
+from dashboards._scales import symlog, symlog_axis
 
 __all__ = ["build_sweep_page", "sweep_page"]
 
@@ -173,12 +174,12 @@ def _stability(page: Page, space: Any, ok: pd.DataFrame) -> None:
                 if colour_by == "index":
                     traces = [
                         go.Scatter(x=xa[~unstable], y=yb[~unstable], mode="markers",
-                                   name="stable", legendgroup="stable", showlegend=i == 0,
+                                   name="stable", legendgroup="stable", showlegend=False,
                                    customdata=pid[~unstable], hovertemplate=h_idx,
                                    marker={"color": y[~unstable], "coloraxis": "coloraxis",
                                            "size": 7, "symbol": "circle"}),
                         go.Scatter(x=xa[unstable], y=yb[unstable], mode="markers",
-                                   name="unstable", legendgroup="unstable", showlegend=i == 0,
+                                   name="unstable", legendgroup="unstable", showlegend=False,
                                    customdata=pid[unstable], hovertemplate=h_idx,
                                    marker={"color": y[unstable], "coloraxis": "coloraxis",
                                            "size": 10, "symbol": "diamond",
@@ -187,11 +188,11 @@ def _stability(page: Page, space: Any, ok: pd.DataFrame) -> None:
                 else:
                     traces = [
                         go.Scatter(x=xa[~unstable], y=yb[~unstable], mode="markers",
-                                   name="stable", legendgroup="stable", showlegend=i == 0,
+                                   name="stable", legendgroup="stable", showlegend=False,
                                    customdata=pid[~unstable], hovertemplate=h_plain,
                                    marker={"color": "#cccccc", "size": 5}),
                         go.Scatter(x=xa[unstable], y=yb[unstable], mode="markers",
-                                   name="unstable", legendgroup="unstable", showlegend=i == 0,
+                                   name="unstable", legendgroup="unstable", showlegend=False,
                                    customdata=pid[unstable], hovertemplate=h_freq,
                                    marker={"color": freq[unstable], "coloraxis": "coloraxis",
                                            "size": 10, "symbol": "diamond",
@@ -201,6 +202,17 @@ def _stability(page: Page, space: Any, ok: pd.DataFrame) -> None:
                     fig.add_trace(t, row=r + 1, col=c + 1)
                 fig.update_xaxes(title_text=_param_label(space, a), row=r + 1, col=c + 1)
                 fig.update_yaxes(title_text=_param_label(space, b), row=r + 1, col=c + 1)
+            # Legend entries as separate marker-only traces of fixed colour: plotly.js draws
+            # a legend symbol of a trace coloured through a shared colour axis with an invalid
+            # colour (a console warning per entry) once two such traces are in the legend.
+            for name, marker in (
+                ("stable", {"color": "#999999"} if colour_by == "index"
+                 else {"color": "#cccccc", "size": 5}),
+                ("unstable", {"color": "#999999", "size": 10, "symbol": "diamond",
+                              "line": {"color": "black", "width": 1.5}}),
+            ):
+                fig.add_trace(go.Scatter(x=[None], y=[None], mode="markers", name=name,
+                                         legendgroup=name, marker=marker, hoverinfo="skip"))
             if colour_by == "index":
                 fig.update_layout(coloraxis={"colorscale": "RdBu_r", "cmin": -lim, "cmax": lim,
                                              "colorbar": {"title": {"text": f"{INDEX} [1/s]"}}})
@@ -209,8 +221,10 @@ def _stability(page: Page, space: Any, ok: pd.DataFrame) -> None:
                 fig.update_layout(coloraxis={"colorscale": "Viridis",
                                              "colorbar": {"title": {"text": "f [Hz]"}}})
                 title_text = "dominant frequency of the unstable designs"
-            fig.update_layout(height=330 * nrows + 60, margin={"t": 50, "b": 40},
-                              legend={"orientation": "h", "y": 1.04, "x": 0})
+            height = 330 * nrows + 100
+            fig.update_layout(height=height, margin={"t": 90, "b": 40},
+                              legend={"orientation": "h", "yanchor": "bottom",
+                                      "y": 1.0 + 45 / height, "x": 0})
             s.figure(key, title_text, fig)
     else:
         s.note("Fewer than two numeric free parameters: no pairwise maps.")
@@ -223,13 +237,15 @@ def _stability(page: Page, space: Any, ok: pd.DataFrame) -> None:
         for name, sel, colour in (("stable", has & ~unstable, _STATE_COLOURS["stable"]),
                                   ("unstable", has & unstable, _STATE_COLOURS["unstable"])):
             if sel.any():
-                fig.add_trace(go.Scatter(x=y[sel], y=f_all[sel], mode="markers", name=name,
-                                         customdata=pid[sel],
-                                         hovertemplate="point %{customdata}<br>real part: "
-                                         "%{x:.4g} 1/s<br>f: %{y:.4g} Hz<extra></extra>",
+                fig.add_trace(go.Scatter(x=symlog(y[sel]), y=f_all[sel], mode="markers",
+                                         name=name, customdata=np.column_stack([pid[sel],
+                                                                                y[sel]]),
+                                         hovertemplate="point %{customdata[0]}<br>real part: "
+                                         "%{customdata[1]:.4g} 1/s<br>f: %{y:.4g} Hz"
+                                         "<extra></extra>",
                                          marker={"color": colour, "size": 8}))
         fig.add_vline(x=0.0, line={"color": "black", "dash": "dash", "width": 1})
-        fig.update_layout(xaxis_title=f"real part ({INDEX}) [1/s]",
+        fig.update_layout(xaxis=symlog_axis(y[has].tolist(), f"real part ({INDEX})"),
                           yaxis_title=f"{fcol} [Hz]", height=420)
         s.figure("stability-modes", "least stable mode of each design: frequency against "
                                     "real part", fig)

@@ -19,7 +19,14 @@ study directory that holds all of it:
    candidate and preset verified by the evaluator). When the gate failed the search still
    runs (``force``, recorded in the report) because nothing is *proposed* unless the FE
    model verifies it quiet; the summary says the search ran on an unvalidated surrogate;
-5. **dashboard** - :func:`dashboards.build_study_page` into ``DIR/dashboard.html``.
+5. **cea** (FE model only) - the complex modes of the baseline and of the best design found
+   (the first proposal, else the best-verified candidate): every mode, the loci over
+   friction from 0 to the top of the space's range, and the shapes of the least stable modes
+   (:func:`fem.cea_file.cea_record`), one file per design under ``DIR/cea/`` where the
+   dashboard draws them; the two designs run in parallel, and a rerun reuses files whose
+   request is unchanged. With another evaluator (a toy) there are no complex modes and the
+   stage is not run (not recorded);
+6. **dashboard** - :func:`dashboards.build_study_page` into ``DIR/dashboard.html``.
 
 A stage that cannot run (too few good points, a failed fit, plotly missing) is recorded with
 its reason and the later stages run on what exists; bad input (a negative ``n``, a folder
@@ -46,6 +53,7 @@ from chatter.atomic import atomic_write_json
 __all__ = [
     "DEFAULT_N",
     "DEFAULT_SPACE_FILE",
+    "CEA_STAGE",
     "STAGES",
     "default_space_path",
     "run_demo",
@@ -55,9 +63,12 @@ log = logging.getLogger(__name__)
 
 #: The demo's space, shipped with ``doe`` (package data).
 DEFAULT_SPACE_FILE = "demo_wiper.toml"
-#: Sweep size: 32 coarse FE points take about 2 minutes on 2 cores (docs/demo.md); 30 is the
-#: least the fallback given-data sensitivity accepts for three inputs (10 per input).
-DEFAULT_N = 32
+#: Sweep size: 48 coarse FE points take about 3 minutes on 2 cores (docs/demo.md). About a
+#: third of the demo space's designs (necks wider than ~1.3 mm: an upright lip) have a
+#: statically divergent sliding state and are left out of the surrogate (counted), so 48
+#: points leave about 30 trusted ones: what the fallback given-data sensitivity needs for
+#: three inputs (10 per input).
+DEFAULT_N = 48
 #: A point taking longer is recorded as failed (PointTimeout) so one slow preload cannot hold
 #: the demo; coarse points take 1-20 s, the slowest corners a minute or more.
 DEFAULT_TIMEOUT_S = 90.0
@@ -67,10 +78,22 @@ DEFAULT_TOP_K = 3
 #: where chatter is worst), which halves the verification runs against 3 levels.
 DEFAULT_LEVELS = 2
 DEFAULT_SOBOL_N = 2**12
-TARGET = "instability_index"
+#: The chatter index (the instability index over the chatter band, <= 100 Hz): its GP
+#: passes the validation gates where the full index, with its few reversal-band spikes,
+#: does not (docs/surrogate.md); the FE verification still records the full index.
+TARGET = "chatter_index"
 DASHBOARD_FILE = "dashboard.html"
 SUMMARY_FILE = Path("reports") / "demo.json"
+#: The stages every run records, in order.
 STAGES = ("sweep", "surrogate", "sensitivity", "proposals", "dashboard")
+#: Recorded (before "dashboard") only when the evaluator is the FE model.
+CEA_STAGE = "cea"
+FE_EVALUATOR = "fem:evaluate"
+CEA_DIR = "cea"
+#: Friction values of the stored loci: 0 to the top of the space's friction range. Five
+#: points are ten coarse analyses for two designs, about a minute on 2 cores (docs/demo.md).
+CEA_LOCI_POINTS = 5
+CEA_SHAPES = 3
 
 # What a stage may fail with and still be reported rather than stop the demo: our errors,
 # numerical failures (LinAlgError is a ValueError), a missing optional extra.
@@ -208,7 +231,11 @@ def run_demo(
             presets=presets,
         ))
 
-    # 5. dashboard
+    # 5. per-mode results of the baseline and the best design (FE model only)
+    if spec == FE_EVALUATOR and sweep["done"]:
+        stages.run(CEA_STAGE, lambda: _cea(out, space, presets, jobs=jobs, backend=backend))
+
+    # 6. dashboard
     stages.run("dashboard", lambda: _dashboard(out))
 
     summary = {
@@ -407,6 +434,93 @@ def _comparable_presets(
         else:
             kept[name] = values
     return kept, left_out
+
+
+def _cea_designs(out: Path, presets: Mapping[str, Mapping[str, float]] | None
+                 ) -> list[tuple[str, str, dict[str, Any]]]:
+    """(label, role, design parameters): the baseline, then the best design found."""
+    import json
+
+    from studies.proposals import DEFAULT_PRESETS
+
+    source = DEFAULT_PRESETS if presets is None or "baseline" not in presets else presets
+    designs = [("baseline", "baseline", dict(source["baseline"]))]
+    report_file = out / "reports" / "proposals.json"
+    if report_file.is_file():
+        report = json.loads(report_file.read_text(encoding="utf-8"))
+        verified = [c for c in report.get("candidates") or []
+                    if isinstance(c.get("verified"), int | float)]
+        if report.get("proposals"):
+            best, role = report["proposals"][0], "best proposal"
+        elif verified:
+            best = min(verified, key=lambda c: c["verified"])
+            role = "best-verified candidate (none was verified quiet, so none is proposed)"
+        else:
+            best = None
+        if best is not None:
+            designs.append((str(best["label"]), role, dict(best["parameters"])))
+    return designs
+
+
+def _cea_one(request: Mapping[str, Any], path: str) -> dict[str, Any]:
+    """One design's record, reused when ``path`` holds the same request (resumable demo)."""
+    import json
+
+    from fem.cea_file import cea_record, write_cea_file
+
+    p = Path(path)
+    if p.is_file():
+        try:
+            old = json.loads(p.read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            old = None
+        if isinstance(old, dict) and old.get("request") == request:
+            return {**old, "reused": True}
+    rec = cea_record(request["parameters"], friction_coefficients=request["friction"],
+                     label=request["label"], n_shapes=request["n_shapes"])
+    rec = {**rec, "role": request["role"], "request": dict(request)}
+    write_cea_file(rec, p)
+    return {**rec, "reused": False}
+
+
+def _cea(out: Path, space: Any, presets: Mapping[str, Mapping[str, float]] | None, *,
+         jobs: int, backend: str) -> dict[str, Any]:
+    """Complex modes, friction loci and mode shapes of the baseline and the best design."""
+    import re
+
+    if "friction_coefficient" in space.fixed:
+        mu_top = float(space.fixed["friction_coefficient"])
+    else:
+        mu = next((p for p in space.free if p.name == "friction_coefficient"), None)
+        mu_top = float(mu.high) if mu is not None else 1.0
+    mus = [round(float(m), 6) for m in np.linspace(0.0, mu_top, CEA_LOCI_POINTS)]
+    held = {k: v for k, v in space.fixed.items() if k != "friction_coefficient"}
+    requests = []
+    for label, role, design in _cea_designs(out, presets):
+        params = {**held, **{k: v for k, v in design.items() if k != "friction_coefficient"}}
+        requests.append({"label": label, "role": role, "parameters": params, "friction": mus,
+                         "n_shapes": CEA_SHAPES})
+    paths = [str(out / CEA_DIR / (re.sub(r"[^A-Za-z0-9_.-]+", "-", r["label"]) + ".json"))
+             for r in requests]
+    n_jobs = min(jobs, len(requests))
+    if backend == "serial" or n_jobs == 1:
+        records = [_cea_one(r, p) for r, p in zip(requests, paths, strict=True)]
+    else:
+        from joblib import Parallel, delayed
+
+        records = Parallel(n_jobs=n_jobs, backend="loky")(
+            delayed(_cea_one)(r, p) for r, p in zip(requests, paths, strict=True))
+    return {
+        "friction_coefficients": mus,
+        "n_shapes": CEA_SHAPES,
+        "designs": [{"label": r["label"], "role": r["role"], "file": p,
+                     "friction_coefficient": r["friction_coefficient"],
+                     "instability_index": r["summary"]["instability_index"],
+                     "unstable_count": r["summary"]["unstable_count"],
+                     "n_modes": r["summary"]["n_modes"], "reused": r["reused"],
+                     "compute_s": round(sum(r["timings_s"].values()), 1)}
+                    for r, p in zip(records, paths, strict=True)],
+    }
 
 
 def _dashboard(out: Path) -> dict[str, Any]:

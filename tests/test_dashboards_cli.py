@@ -36,6 +36,7 @@ def test_cli_default_out_next_to_input(tmp_path):
 
 @pytest.mark.parametrize("argv, message", [
     (["dashboard", "sweep", "{tmp}"], "is not a study directory"),
+    (["dashboard", "study", "{tmp}"], "is not a study directory"),
     (["dashboard", "sweep", "{tmp}/nope"], "no such file or folder"),
     (["dashboard", "sensitivity", "{tmp}"], "no sensitivity"),
     (["dashboard", "reconcile", "{tmp}/bad.json"], "not valid JSON"),
@@ -61,3 +62,26 @@ def test_cli_subprocess_not_a_study(tmp_path):
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
     assert proc.stderr.count("\n") == 1 and "not a study directory" in proc.stderr
+
+
+def test_cli_study_with_parts_missing_is_a_page_saying_so(tmp_path, capsys):
+    """Only the sweep exists: exit 0, and every other part is an absent section with a
+    sentence naming what is missing."""
+    from test_dashboards_pages import toy, toy_space
+
+    import doe
+
+    study = tmp_path / "study"
+    space = toy_space()
+    doe.run_sweep(space, doe.design_lhs(space, 12, seed=0), toy, study, backend="serial",
+                  jobs=1, progress=False, evaluator="tests:toy")
+    out = tmp_path / "page.html"
+    assert main(["dashboard", "study", str(study), "--out", str(out)]) == 0
+    assert str(out) in capsys.readouterr().out
+    text = out.read_text(encoding="utf-8")
+    absent = text.count('class="absent"')
+    for sentence in ("No surrogate of instability_index", "No sensitivity report",
+                     "No design-proposal report", "No reconciliation report",
+                     "No stored complex-mode results (cea/*.json)"):
+        assert sentence in text
+    assert absent >= 7  # surrogate, sensitivity, proposals, reconcile, 3 per-mode sections

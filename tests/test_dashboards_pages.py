@@ -160,13 +160,19 @@ def test_sweep_page_data_match_the_study(study_dir):
     np.testing.assert_allclose(np.asarray(unstable_tr.y), ok["neck_height_mm"][unstable])
     np.testing.assert_allclose(np.asarray(unstable_tr.marker.color), idx[unstable])
     np.testing.assert_allclose(np.asarray(stable_tr.marker.color), idx[~unstable])
-    # 3 numeric parameters -> 3 pairs x 2 traces
-    assert len(figs["stability-index"].data) == 6
+    # 3 numeric parameters -> 3 pairs x 2 traces, then the two legend entries
+    assert len(figs["stability-index"].data) == 6 + 2
+    assert [t.name for t in figs["stability-index"].data[-2:]] == ["stable", "unstable"]
+    assert not any(t.showlegend is not False for t in figs["stability-index"].data[:6])
     lim = figs["stability-index"].layout.coloraxis
     assert lim.cmin == -lim.cmax == -np.max(np.abs(idx))  # symmetric: white at 0
     freq = ok["dominant_frequency_hz"].to_numpy(float)
     np.testing.assert_allclose(np.asarray(figs["stability-frequency"].data[1].marker.color),
                                freq[unstable])
+    # least stable mode per design: real part on the symmetric log axis, true value hovered
+    modes = {t.name: t for t in figs["stability-modes"].data}
+    np.testing.assert_allclose(_unsymlog(modes["unstable"].x), idx[unstable], rtol=1e-12)
+    np.testing.assert_allclose(np.asarray(modes["unstable"].customdata)[:, 1], idx[unstable])
     # coverage: every design point once, failed ones as failed
     spl = {t.name: len(t.dimensions[0].values) for t in figs["coverage-matrix"].data}
     assert spl == {"stable": int((~unstable).sum()), "unstable": int(unstable.sum()),
@@ -532,8 +538,148 @@ def test_page_of_500_points_in_five_parameters_weighs_under_10_mb(tmp_path):
     doe.run_sweep(space, design, toy5, path, backend="serial", jobs=1, progress=False,
                   evaluator="tests:toy5")
     page = dashboards.sweep_page(path)
-    assert len(page.figures["stability-index"].data) == 2 * 10  # all 10 pairs
+    assert len(page.figures["stability-index"].data) == 2 * 10 + 2  # all 10 pairs + legend
     out = page.write(tmp_path / "s500.html")
     size_mb = out.stat().st_size / 1e6
     assert size_mb < 10, f"{size_mb:.1f} MB"
     print(f"500-point page: {size_mb:.2f} MB")
+
+
+# -- per-mode sections (cea/*.json) -----------------------------------------------------
+def cea_fixture(label: str, shift: float) -> dict:
+    """A ``chatter-cea/1`` record of made-up numbers with the shapes of real ones: a 3 x 4
+    vertex section (y 0..2 mm, z 0..6 mm) rocking about its top, a blade bending along x."""
+    y, z = np.meshgrid([-1.0, 0.0, 1.0], [0.0, 2.0, 4.0, 6.0], indexing="xy")
+    y, z = y.ravel(), z.ravel()
+    quads = [[r * 3 + c, r * 3 + c + 1, (r + 1) * 3 + c + 1, (r + 1) * 3 + c]
+             for r in range(3) for c in range(2)]
+    freqs = [11.5, 40.4, 78.1, 126.0, 212.0, 330.0]
+    reals = [6.3 + shift, 24.4 + shift, 15.9 - shift, -10.2, -21.0, -2000.0]
+
+    def mode(f, re):
+        zeta = -2 * re / (2 * math.pi * f)
+        return {"frequency_hz": f, "real_part": re, "damping_ratio": zeta, "unstable": re > 0,
+                "noise_class": "chatter" if f <= 100 else "reversal"}
+
+    modes = [mode(f, r) for f, r in zip(freqs, reals, strict=True)]
+    mus = [0.0, 0.4, 0.8]
+    loci = [{"friction_coefficient": mu, "mode": i, **mode(f * (1 - 0.05 * mu), r * mu / 0.8)}
+            for mu in mus for i, (f, r) in enumerate(zip(freqs, reals, strict=True))]
+    x = np.linspace(-300.0, 300.0, 13)
+
+    def cplx(a):
+        return {"re": [float(v) for v in np.real(a)], "im": [float(v) for v in np.imag(a)]}
+
+    shapes = []
+    for k, m in enumerate(sorted(modes, key=lambda m: -m["real_part"])[:2]):
+        uy = (6.0 - z) / 6.0 * (1.0 if k == 0 else -0.5)
+        uz = 0.2 * y / 6.0
+        shapes.append({**m, "root": [m["real_part"], 2 * math.pi * m["frequency_hz"]],
+                       "shape_root": [m["real_part"], 2 * math.pi * m["frequency_hz"]],
+                       "root_mismatch": 0.0,
+                       "energy_fraction": {"blade": 0.6, "frame": 0.4, "glass": 0.0},
+                       "section": {"station_mm": 300.0, "u_x": cplx(0 * y), "u_y": cplx(uy),
+                                   "u_z": cplx(uz)},
+                       "along": {"x_mm": x.tolist(),
+                                 "lip_tip": {"u_y": cplx(np.cos(np.pi * x / 600.0 * (k + 1))),
+                                             "u_z": cplx(0.1 * x / 300.0)},
+                                 "back": {"u_y": cplx(0.8 * np.cos(np.pi * x / 600.0)),
+                                          "u_z": cplx(0 * x)}}})
+    return {"format": "chatter-cea/1", "label": label,
+            "parameters": {"neck_width_mm": 1.0, "neck_height_mm": 1.0},
+            "friction_coefficient": 0.4,
+            "summary": {"instability_index": max(reals), "unstable_count": 3,
+                        "dominant_frequency_hz": 40.4, "n_modes": len(modes)},
+            "modes": modes,
+            "loci": {"friction_coefficients": mus, "first_unstable_friction_coefficient": 0.4,
+                     "records": loci},
+            "shapes": {"section_mesh": {"y_mm": y.tolist(), "z_mm": z.tolist(), "quads": quads,
+                                        "steel": [False] * 4 + [True] * 2,
+                                        "lip_tip_nodes": [0, 2]},
+                       "modes": shapes}}
+
+
+def _unsymlog(x):
+    x = np.asarray(x, dtype=float)
+    return np.sign(x) * (10.0 ** np.abs(x) - 1.0)
+
+
+def test_modes_page_draws_the_records():
+    base, best = cea_fixture("baseline", 0.0), cea_fixture("best", -20.0)
+    page = dashboards.modes_page([base, best])
+    figs = page.figures
+    assert set(figs) == {"map", "loci-baseline", "loci-best", "shapes-baseline", "shapes-best"}
+    # stability map: every mode once, at (real part, frequency), unstable ones as diamonds
+    tr = {t.name: t for t in figs["map"].data}
+    assert set(tr) == {"baseline: damped", "baseline: unstable", "best: damped",
+                       "best: unstable"}
+    unst = [m for m in base["modes"] if m["unstable"]]
+    np.testing.assert_allclose(_unsymlog(tr["baseline: unstable"].x),
+                               [m["real_part"] for m in unst], rtol=1e-12)
+    np.testing.assert_allclose(tr["baseline: unstable"].y, [m["frequency_hz"] for m in unst])
+    assert tr["baseline: unstable"].marker.symbol == "diamond"
+    assert sum(len(t.x) for t in figs["map"].data) == len(base["modes"]) + len(best["modes"])
+    assert len(tr["best: unstable"].x) == 2  # shift -20 makes the 78 Hz mode damped
+    ticks = figs["map"].layout.xaxis
+    np.testing.assert_allclose(_unsymlog(ticks.tickvals), [float(t) for t in ticks.ticktext],
+                               atol=1e-9)
+    # loci: the unstable markers are the unstable records, in both panels
+    rows = base["loci"]["records"]
+    loci = [t for t in figs["loci-baseline"].data if t.name == "unstable"]
+    assert len(loci) == 2
+    np.testing.assert_allclose(loci[0].y, [r["frequency_hz"] for r in rows if r["unstable"]])
+    np.testing.assert_allclose(_unsymlog(loci[1].y),
+                               [r["real_part"] for r in rows if r["unstable"]], rtol=1e-12)
+    # shapes: the deformed section is the mesh moved by the stored displacement, scaled
+    mesh = base["shapes"]["section_mesh"]
+    mode = base["shapes"]["modes"][0]
+    y0, z0 = np.array(mesh["y_mm"]), np.array(mesh["z_mm"])
+    uy, uz = np.array(mode["section"]["u_y"]["re"]), np.array(mode["section"]["u_z"]["re"])
+    scale = 0.15 * (z0.max() - z0.min()) / np.sqrt(uy**2 + uz**2).max()
+    deformed = figs["shapes-baseline"].data[1]
+    q = mesh["quads"][0]
+    np.testing.assert_allclose(deformed.x[:5], (y0 + scale * uy)[[*q, q[0]]])
+    np.testing.assert_allclose(deformed.y[:5], (z0 + scale * uz)[[*q, q[0]]])
+    lip = [t for t in figs["shapes-baseline"].data if t.name == "lip tip u_y"][0]
+    np.testing.assert_allclose(lip.y, mode["along"]["lip_tip"]["u_y"]["re"])
+    titles = [a.text for a in figs["shapes-baseline"].layout.annotations]
+    assert titles[0] == "mode 1: 40.4 Hz, real part +24.4 1/s (unstable)"
+    assert "where the modes&#x27; kinetic energy lives" in page.render()
+
+
+def test_modes_sections_absent_when_parts_are_missing():
+    page = dashboards.modes_page([])
+    assert page.figures == {} and all(s.absent for s in page.sections)
+    assert [s.key for s in page.sections] == ["map", "loci", "shapes"]
+    assert "No stored complex-mode results (cea/*.json)" in page.render()
+    bare = cea_fixture("bare", 0.0)
+    del bare["loci"], bare["shapes"]
+    bare["summary"] = {**bare["summary"], "steady_sliding_stable": False,
+                       "max_real_root": 12.5}
+    page = dashboards.modes_page([bare])
+    assert set(page.figures) == {"map"}
+    text = page.render()
+    assert "No stored design has friction loci" in text
+    assert "No stored design has mode shapes" in text
+    assert "bare: the steady sliding state itself is statically unstable" in text
+    with pytest.raises(StudyError, match="format"):
+        dashboards.modes_page([{**bare, "format": "other/2"}])
+
+
+def test_study_page_holds_the_cea_files_after_the_stability_maps(study_dir, tmp_path):
+    import json
+    import shutil
+
+    copy = tmp_path / "study"
+    shutil.copytree(study_dir, copy)
+    (copy / "cea").mkdir()
+    (copy / "cea" / "baseline.json").write_text(json.dumps(cea_fixture("baseline", 0.0)))
+    (copy / "cea" / "broken.json").write_text("{not json")
+    (copy / "cea" / "other.json").write_text(json.dumps({"format": "other/2"}))
+    page = dashboards.study_page(copy)
+    keys = [s.key for s in page.sections]
+    at = keys.index("stability")
+    assert keys[at + 1: at + 4] == ["cea-map", "cea-loci", "cea-shapes"]
+    assert {"cea-map", "cea-loci-baseline", "cea-shapes-baseline"} <= set(page.figures)
+    text, _ = check_html(page.write(tmp_path / "study.html"))
+    assert "broken.json: not valid JSON" in text and "other.json: format" in text

@@ -35,8 +35,8 @@ def rough_index(**params):
     """A target far rougher than 32 points can resolve: the surrogate must fail its gate."""
     w, h = params["neck_width_mm"], params["neck_height_mm"]
     mu = params["friction_coefficient"]
-    return {"instability_index": math.sin(40 * w) * math.cos(37 * h) + 0.1 * mu,
-            "converged": True}
+    index = math.sin(40 * w) * math.cos(37 * h) + 0.1 * mu
+    return {"instability_index": index, "chatter_index": index, "converged": True}
 
 
 def always_fails(**params):
@@ -74,7 +74,7 @@ def test_every_stage_runs_on_the_toy(toy_demo):
     assert stages["sweep"]["done"] == 32 and stages["sweep"]["failed"] == 0
     assert stages["surrogate"]["passed"] is True
     assert Path(stages["surrogate"]["model_file"]).is_file()
-    assert Path(out, "surrogates", "instability_index.validation.json").is_file()
+    assert Path(out, "surrogates", "chatter_index.validation.json").is_file()
     stored = json.loads(Path(summary["summary_file"]).read_text())
     assert stored["stages"]["proposals"]["n_proposed"] == stages["proposals"]["n_proposed"]
     assert Path(summary["dashboard"]).is_file() and summary["dashboard"].endswith(".html")
@@ -151,7 +151,7 @@ def test_failed_gate_falls_back_to_given_data_and_forced_search(tmp_path):
     assert stages["sensitivity"]["status"] == "ok"
     assert stages["sensitivity"]["method"] == "delta"
     assert "failed its validation gate" in stages["sensitivity"]["note"]
-    assert not (tmp_path / "rough" / "reports" / "sensitivity-sobol-instability_index.json"
+    assert not (tmp_path / "rough" / "reports" / "sensitivity-sobol-chatter_index.json"
                 ).exists()
     assert stages["proposals"]["status"] == "ok" and stages["proposals"]["forced"] is True
     report = json.loads((tmp_path / "rough" / "reports" / "proposals.json").read_text())

@@ -76,6 +76,10 @@ def _stage_line(name: str, rec: Mapping[str, Any]) -> str:
         return head + f"{rec['method']}: {' > '.join(rec['ranking'])}  ({rec['note']})"
     if name == "proposals":
         return head + f"{rec['n_proposed']} proposed; {rec['comparison']}"
+    if name == "cea":
+        return head + "complex modes in cea/: " + "; ".join(
+            f"{d['label']} {d['n_modes']} modes, index {_fmt(d['instability_index'])} 1/s at "
+            f"mu {d['friction_coefficient']:g}" for d in rec["designs"])
     return head + f"{rec['path']} ({rec['page']} page, {rec['size_mb']} MB)"
 
 

@@ -39,6 +39,8 @@ def evaluate(
     )
     return {
         "instability_index": float(index),
+        # its one root sits at 11 Hz, in the chatter band: the chatter index is the index
+        "chatter_index": float(index),
         "unstable_count": int(index > 0),
         "dominant_frequency_hz": 11.0 if index > 0 else None,
         "contact_force_n": float(arm_force_n * (0.9 + 0.1 * neck_width_mm)),

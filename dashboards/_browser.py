@@ -1,0 +1,205 @@
+"""Open a written page in headless Chromium: does it render, cleanly, offline, and how fast?
+
+A page that is valid HTML can still fail where it matters, in the browser: a plotly trace
+that throws, a WebGL context that cannot be made, a figure that never draws. The tests, the
+screenshot script of the docs and the open-time benchmark all open pages the same way, here:
+Debian's ``chromium`` driven by Playwright (the ``test`` extra; never Playwright's own browser
+downloads), a fresh profile, every request that is not the page's own file refused and
+recorded, console messages and page errors collected, and the time from navigation start
+until every plotly figure has drawn measured by the browser's own clock.
+
+Chromium runs headless without sandbox or GPU, with background networking, component
+updates, sync and QUIC off: CI machines are containers without a network.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+__all__ = ["CHROMIUM_ARGS", "BrowserReport", "chromium_path", "open_page"]
+
+#: Flags every launch uses (see the module docstring).
+CHROMIUM_ARGS = (
+    "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+    "--disable-background-networking", "--disable-component-update", "--disable-sync",
+)
+#: Where Debian's package puts the browser; ``CHATTER_CHROMIUM`` overrides it.
+DEFAULT_CHROMIUM = "/usr/bin/chromium"
+
+# every plotly div has drawn: its SVG layer exists and plotly has laid it out
+_ALL_DRAWN = """() => {
+  const divs = Array.from(document.querySelectorAll('div.plotly-graph-div'));
+  return divs.every(d => d._fullLayout && d.querySelector('.main-svg'));
+}"""
+_PLOT_STATE = """() => Array.from(document.querySelectorAll('div.plotly-graph-div')).map(d => ({
+  id: d.id,
+  drawn: Boolean(d._fullLayout && d.querySelector('.main-svg')),
+  traces: (d._fullData || []).length,
+  width: d.getBoundingClientRect().width,
+  height: d.getBoundingClientRect().height,
+}))"""
+
+
+def chromium_path() -> str | None:
+    """The Chromium executable to drive, or None when there is none on this machine."""
+    explicit = os.environ.get("CHATTER_CHROMIUM")
+    for candidate in (explicit, DEFAULT_CHROMIUM, shutil.which("chromium")):
+        if candidate and Path(candidate).is_file() and os.access(candidate, os.X_OK):
+            return str(candidate)
+    return None
+
+
+@dataclass
+class BrowserReport:
+    """What opening one page showed.
+
+    ``open_s``: browser time (``performance.now()``, from navigation start) until every
+    plotly figure had drawn; ``wall_s``: the same seen from Python, launch excluded;
+    ``cpu_s``: CPU seconds the browser's processes used over that span (Linux ``/proc``;
+    None elsewhere). On a shared machine ``open_s`` includes waiting for a core; ``cpu_s``
+    does not, and bounds what the open would take on an idle one.
+    ``plots``: one dict per plotly div (``id``, ``drawn``, ``traces``, ``width``,
+    ``height``). ``console``: ``(type, text)`` of every console message; ``page_errors``:
+    uncaught exceptions; ``blocked``: requests for anything but the page itself.
+    """
+
+    url: str
+    open_s: float
+    wall_s: float
+    cpu_s: float | None
+    plots: list[dict]
+    console: list[tuple[str, str]] = field(default_factory=list)
+    page_errors: list[str] = field(default_factory=list)
+    blocked: list[str] = field(default_factory=list)
+    screenshots: dict[str, Path] = field(default_factory=dict)
+
+    @property
+    def errors(self) -> list[str]:
+        """Console errors, page errors and outside requests: what a clean page has none of."""
+        return ([f"console {t}: {m}" for t, m in self.console if t == "error"]
+                + [f"page error: {e}" for e in self.page_errors]
+                + [f"request outside the page: {u}" for u in self.blocked])
+
+    @property
+    def drawn(self) -> set[str]:
+        """Ids of the plotly divs that drew."""
+        return {p["id"] for p in self.plots if p["drawn"]}
+
+
+def _driver():
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError as exc:
+        raise ImportError("opening pages in Chromium needs Playwright for Python: "
+                          "pip install 'wiper-chatter[test]' (or pip install playwright)"
+                          ) from exc
+    return sync_playwright
+
+
+def open_page(
+    path: str | os.PathLike,
+    *,
+    screenshot: str | os.PathLike | None = None,
+    sections: Mapping[str, str | os.PathLike] | None = None,
+    viewport: tuple[int, int] = (1280, 900),
+    timeout_s: float = 120.0,
+    executable: str | None = None,
+) -> BrowserReport:
+    """Open the HTML file ``path`` in a fresh headless Chromium and report (see the module).
+
+    ``screenshot``: a PNG of the whole page; ``sections``: section id -> PNG of that
+    ``<section>`` alone. Raises ``FileNotFoundError`` without Chromium, ``ImportError``
+    without Playwright, and Playwright's ``TimeoutError`` if the figures have not all drawn
+    within ``timeout_s``.
+    """
+    exe = executable or chromium_path()
+    if exe is None:
+        raise FileNotFoundError(f"no Chromium at {DEFAULT_CHROMIUM} (apt-get install "
+                                "chromium) and CHATTER_CHROMIUM not set")
+    url = Path(path).resolve().as_uri()
+    sync_playwright = _driver()
+    console: list[tuple[str, str]] = []
+    errors: list[str] = []
+    blocked: list[str] = []
+
+    def route(r) -> None:
+        if r.request.url == url or r.request.url.startswith(("data:", "blob:")):
+            r.continue_()
+        else:
+            blocked.append(r.request.url)
+            r.abort()
+
+    with tempfile.TemporaryDirectory(prefix="chatter-chromium-") as profile, \
+            sync_playwright() as pw:
+        ctx = pw.chromium.launch_persistent_context(
+            profile, executable_path=exe, headless=True, args=list(CHROMIUM_ARGS),
+            viewport={"width": viewport[0], "height": viewport[1]}, offline=True,
+        )
+        try:
+            ctx.route("**/*", route)
+            page = ctx.new_page()
+            page.on("console", lambda m: console.append((m.type, m.text)))
+            page.on("pageerror", lambda e: errors.append(str(e)))
+            cpu0 = _children_cpu_seconds()
+            t0 = time.perf_counter()
+            page.goto(url, wait_until="load", timeout=timeout_s * 1e3)
+            page.wait_for_function(_ALL_DRAWN, timeout=timeout_s * 1e3)
+            open_ms = page.evaluate("() => performance.now()")
+            wall = time.perf_counter() - t0
+            cpu1 = _children_cpu_seconds()
+            cpu = None if cpu0 is None or cpu1 is None else cpu1 - cpu0
+            plots = page.evaluate(_PLOT_STATE)
+            shots: dict[str, Path] = {}
+            if screenshot is not None:
+                Path(screenshot).parent.mkdir(parents=True, exist_ok=True)
+                page.screenshot(path=str(screenshot), full_page=True)
+                shots["page"] = Path(screenshot)
+            for key, out in (sections or {}).items():
+                Path(out).parent.mkdir(parents=True, exist_ok=True)
+                page.locator(f"section#{key}").screenshot(path=str(out))
+                shots[key] = Path(out)
+        finally:
+            ctx.close()
+    return BrowserReport(url=url, open_s=float(open_ms) / 1e3, wall_s=wall, cpu_s=cpu,
+                         plots=plots, console=console, page_errors=errors, blocked=blocked,
+                         screenshots=shots)
+
+
+def _children_cpu_seconds() -> float | None:
+    """CPU seconds (user + system) used so far by every descendant of this process: the
+    browser's processes and Playwright's driver. Linux ``/proc`` only; None elsewhere."""
+    try:
+        tick = os.sysconf("SC_CLK_TCK")
+        parent: dict[int, int] = {}
+        cpu: dict[int, float] = {}
+        for entry in os.scandir("/proc"):
+            if not entry.name.isdigit():
+                continue
+            try:
+                with open(f"/proc/{entry.name}/stat", encoding="ascii") as fh:
+                    fields = fh.read().rsplit(")", 1)[1].split()
+            except OSError:  # the process ended meanwhile
+                continue
+            pid = int(entry.name)
+            parent[pid] = int(fields[1])
+            cpu[pid] = (int(fields[11]) + int(fields[12])) / tick
+    except (OSError, ValueError, AttributeError):
+        return None
+    me = os.getpid()
+
+    def descends(pid: int) -> bool:
+        seen = 0
+        while pid > 1 and seen < 64:
+            pid = parent.get(pid, 0)
+            if pid == me:
+                return True
+            seen += 1
+        return False
+
+    return sum(c for pid, c in cpu.items() if pid != me and descends(pid))

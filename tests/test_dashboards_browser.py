@@ -1,0 +1,132 @@
+"""The study page in a real browser: headless Chromium (Debian's ``chromium``) driven by
+Playwright opens it offline, every expected figure draws, the console has no error, no
+request leaves the page, and a screenshot is saved.
+
+Skipped, with the reason, where Chromium or Playwright is missing; ``.ci/run`` installs both
+so that CI runs it. The study is the toy sweep of ``test_dashboards_pages`` with a fitted
+surrogate, every report kind, and two small hand-made complex-mode files (``cea/*.json``, no
+FE run), so every section kind of the page is drawn.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import struct
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("plotly")
+pytest.importorskip("playwright.sync_api",
+                    reason="Playwright for Python is not installed (pip install playwright; "
+                           "it is in the 'test' extra)")
+
+import dashboards  # noqa: E402
+from dashboards._browser import chromium_path, open_page  # noqa: E402
+
+if chromium_path() is None:
+    pytest.skip("no Chromium at /usr/bin/chromium (apt-get install chromium; .ci/run installs "
+                "it) and CHATTER_CHROMIUM not set", allow_module_level=True)
+
+from test_dashboards_pages import (  # noqa: E402
+    cea_fixture,
+    check_html,
+    proposal_report,
+    reconcile_report,
+    sobol_report,
+    toy,
+    toy_space,
+)
+
+
+@pytest.fixture(scope="module")
+def study_dir(tmp_path_factory) -> Path:
+    """The toy sweep of test_dashboards_pages (48 points, some failed)."""
+    import doe
+
+    path = tmp_path_factory.mktemp("browser-sweep") / "study"
+    space = toy_space()
+    doe.run_sweep(space, doe.design_lhs(space, 48, seed=3), toy, path, backend="serial",
+                  jobs=1, progress=False, evaluator="tests:toy")
+    return path
+
+
+@pytest.fixture(scope="module")
+def full_study(study_dir, tmp_path_factory) -> Path:
+    """The toy study with a fitted surrogate, every report kind and two cea files."""
+    from surrogate.study import fit_study
+
+    path = tmp_path_factory.mktemp("browser") / "study"
+    shutil.copytree(study_dir, path)
+    fit_study(path, n_restarts=0, seed=0)
+    reports = path / "reports"
+    reports.mkdir()
+    (reports / "sensitivity-sobol-instability_index.json").write_text(
+        json.dumps(sobol_report()))
+    (reports / "proposals.json").write_text(json.dumps(proposal_report()))
+    (reports / "reconcile.json").write_text(json.dumps(reconcile_report()))
+    (path / "cea").mkdir()
+    for label, shift in (("baseline", 0.0), ("best", -20.0)):
+        (path / "cea" / f"{label}.json").write_text(json.dumps(cea_fixture(label, shift)))
+    return path
+
+
+def _png_size(path: Path) -> tuple[int, int]:
+    head = path.read_bytes()[:24]
+    assert head[:8] == b"\x89PNG\r\n\x1a\n", "not a PNG"
+    return struct.unpack(">II", head[16:24])
+
+
+def test_study_page_renders_in_chromium(full_study, tmp_path):
+    page = dashboards.study_page(full_study)
+    expected = set(page.figures)
+    # every kind of part is on the page, the per-mode ones included
+    assert {"stability-index", "coverage-matrix", "surrogate-slices", "cea-map",
+            "cea-loci-baseline", "cea-loci-best", "cea-shapes-baseline", "cea-shapes-best",
+            "sensitivity-sobol-instability-index-bars", "proposals-history",
+            "reconcile-residuals"} <= expected
+    out = page.write(tmp_path / "study.html")
+    check_html(out)
+    assert out.stat().st_size < 10e6
+    shot = tmp_path / "study.png"
+    report = open_page(out, screenshot=shot, sections={"cea-shapes": tmp_path / "shapes.png"})
+    assert report.errors == []
+    assert {p["id"] for p in report.plots} == {f"plot-{k}" for k in expected}
+    assert report.drawn == {f"plot-{k}" for k in expected}
+    for p in report.plots:  # drawn with its traces, at a visible size
+        n_traces = len(page.figures[p["id"][5:]].data)
+        assert p["traces"] == n_traces and p["width"] > 200 and p["height"] > 100, p
+    width, height = _png_size(shot)
+    assert width >= 1280 and height > 5000  # the whole page, not the first screen
+    assert _png_size(tmp_path / "shapes.png")[1] > 300
+    print(f"screenshot: {shot} ({width} x {height}), opened in {report.open_s:.2f} s")
+
+
+def test_page_with_parts_missing_renders_and_says_so(study_dir, tmp_path):
+    """A bare sweep: the other parts are absent sections with a sentence, and the page still
+    opens cleanly in the browser."""
+    out = dashboards.build_study_page(study_dir, tmp_path / "bare.html")
+    text, _ = check_html(out)
+    for sentence in ("No surrogate of instability_index", "No sensitivity report",
+                     "No design-proposal report", "No reconciliation report",
+                     "No stored complex-mode results (cea/*.json)"):
+        assert sentence in text
+    report = open_page(out, screenshot=tmp_path / "bare.png")
+    assert report.errors == []
+    assert report.drawn == {p["id"] for p in report.plots} and len(report.plots) == 7
+    absent = {"cea-map", "cea-loci", "cea-shapes", "surrogate", "sensitivity", "proposals",
+              "reconcile"}
+    assert absent <= {s.key for s in dashboards.study_page(study_dir).sections if s.absent}
+
+
+def test_a_broken_page_is_caught(tmp_path):
+    """The check can fail: a script error, a console error and an outside request are seen."""
+    bad = tmp_path / "bad.html"
+    bad.write_text('<!DOCTYPE html><html><head><title>x</title></head><body>'
+                   '<img src="http://127.0.0.1:9/x.png">'
+                   '<script>console.error("drawn wrong"); notAFunction();</script>'
+                   '</body></html>', encoding="utf-8")
+    report = open_page(bad)
+    text = " | ".join(report.errors)
+    assert "drawn wrong" in text and "notAFunction" in text and "127.0.0.1:9" in text
