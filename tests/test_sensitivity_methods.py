@@ -142,17 +142,32 @@ def test_morris_ranks_nonlinear_function_with_inert_inputs():
     assert r.to_dict()["mu_star"][3] == 0.0
 
 
-def test_morris_drops_trajectories_with_failed_points():
+def test_morris_keeps_the_evaluated_steps_of_broken_trajectories():
     problem = problem_from_bounds(LINEAR)
     design = morris_design(problem, n_trajectories=6, seed=1)
-    y = linear(design)
+    y_full = linear(design)
+    # with every point evaluated, the stepwise estimator is SALib's (mu*, mu, sigma)
+    from studies.sensitivity._morris import _stepwise_indices
+
+    nonlin = y_full + 0.3 * design["x1"].to_numpy() ** 2 * design["x2"].to_numpy()
+    salib = morris_indices(problem, design, nonlin).indices
+    mine, steps = _stepwise_indices(problem, design[list(problem.names)].to_numpy(), nonlin,
+                                    num_resamples=100, conf_level=0.95, seed=0, target="y")
+    for k in ("mu_star", "mu", "sigma"):
+        np.testing.assert_allclose(mine[k], salib[k], rtol=1e-10, atol=1e-12)
+    assert set(steps.values()) == {6}
+    # a failed point costs only its two steps, and the linear effects stay exact
+    y = y_full.copy()
     y[7] = np.nan  # trajectory 1 (rows 6..11)
     r = morris_indices(problem, design, y)
     assert r.diagnostics["n_trajectories_used"] == 5
     assert r.diagnostics["n_trajectories_dropped"] == 1
+    assert sum(r.diagnostics["n_steps_used"].values()) == 6 * 5 - 2
+    expected = np.array([abs(COEF[n]) * (hi - lo) for n, (lo, hi) in LINEAR.items()])
+    np.testing.assert_allclose(r.indices["mu_star"], expected, atol=1e-9)
     y[:] = np.nan
-    y[:6] = linear(design)[:6]
-    with pytest.raises(ConvergenceError, match="only 1 of 6"):
+    y[:6] = y_full[:6]
+    with pytest.raises(ConvergenceError, match="at least 2"):
         morris_indices(problem, design, y)
 
 
