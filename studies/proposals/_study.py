@@ -34,6 +34,7 @@ from studies.proposals._operating import operating_points
 from studies.proposals._presets import DEFAULT_PRESETS
 from studies.proposals._propose import ProposalReport, propose_designs
 from studies.proposals._search import open_storage
+from surrogate.study import TRUST_COLUMNS
 
 __all__ = [
     "DEFAULT_DESIGN_NAMES",
@@ -102,8 +103,8 @@ def sweep_runner(
     ``resume=True``, so repeating a verification re-uses its finished points. Its space is
     the study's with each free numeric bound widened to cover the table (a preset may lie
     outside the sweep's bounds; the evaluator's own ``parameter_ranges`` still apply).
-    Returns one row per input row: ``status``, ``converged`` (when the evaluator reports
-    it) and ``outputs``.
+    Returns one row per input row: ``status``, the trust flags (``converged``,
+    ``steady_sliding_stable``) when the evaluator reports them, and ``outputs``.
     """
     import doe
 
@@ -124,7 +125,7 @@ def sweep_runner(
         ).results().set_index("point_id")
         out = pd.DataFrame(index=range(len(design)))
         out["status"] = result["status"].reindex(out.index).fillna("missing").astype(str)
-        for col in (*outputs, "converged"):
+        for col in (*outputs, *TRUST_COLUMNS):
             if col in result.columns:
                 out[col] = result[col].reindex(out.index)
         return out
