@@ -63,12 +63,12 @@ log = logging.getLogger(__name__)
 
 #: The demo's space, shipped with ``doe`` (package data).
 DEFAULT_SPACE_FILE = "demo_wiper.toml"
-#: Sweep size: 48 coarse FE points take about 3 minutes on 2 cores (docs/demo.md). About a
-#: third of the demo space's designs (necks wider than ~1.3 mm: an upright lip) have a
-#: statically divergent sliding state and are left out of the surrogate (counted), so 48
-#: points leave about 30 trusted ones: what the fallback given-data sensitivity needs for
-#: three inputs (10 per input).
-DEFAULT_N = 48
+#: Sweep size: 56 coarse FE points take about 4-6 minutes on 2 cores (docs/demo.md). About
+#: 40 % of the demo space's designs (most necks wider than ~1.3 mm: an upright lip) have a
+#: statically divergent sliding state or an unconverged preload and are left out of the
+#: surrogate (counted; 19 of 48 in the 13 Dec run), so 56 points leave more than the 30
+#: trusted ones the fallback given-data sensitivity needs for three inputs (10 per input).
+DEFAULT_N = 56
 #: A point taking longer is recorded as failed (PointTimeout) so one slow preload cannot hold
 #: the demo; coarse points take 1-20 s, the slowest corners a minute or more.
 DEFAULT_TIMEOUT_S = 90.0
