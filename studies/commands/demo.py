@@ -33,7 +33,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", metavar="DIR", default="chatter-demo",
                         help="study directory (default ./chatter-demo); rerun to continue it")
     parser.add_argument("--n", type=int, default=DEFAULT_N,
-                        help=f"sweep points (default {DEFAULT_N}: the demo takes 5-10 minutes on 2 cores)")
+                        help=f"sweep points (default {DEFAULT_N}: the demo takes about 5 "
+                        "minutes on 2 idle cores)")
     parser.add_argument("--seed", type=int, default=0, help="seed of everything (default 0)")
     parser.add_argument("--jobs", type=int, default=2, help="parallel workers (default 2)")
     parser.add_argument("--space", metavar="SPACE.toml", default=None,
