@@ -83,14 +83,19 @@ class TrainingData:
         return len(self.y)
 
 
+def _trust_columns(trust_column: str | tuple[str, ...] | None) -> tuple[str, ...]:
+    """``trust_column`` as a tuple of column names (empty for None)."""
+    if trust_column is None:
+        return ()
+    return (trust_column,) if isinstance(trust_column, str) else tuple(trust_column)
+
+
 def trusted_rows(
     results: pd.DataFrame, trust_column: str | tuple[str, ...] | None = TRUST_COLUMNS
 ) -> np.ndarray:
     """Boolean mask: every present trust column true (True everywhere for ``None``)."""
-    cols = () if trust_column is None else (
-        (trust_column,) if isinstance(trust_column, str) else tuple(trust_column))
     mask = np.ones(len(results), dtype=bool)
-    for col in cols:
+    for col in _trust_columns(trust_column):
         if col in results.columns:
             mask &= results[col].map(lambda v: v is True or v == 1).to_numpy(dtype=bool)
     return mask
@@ -130,7 +135,6 @@ def training_data(
     if "status" in results.columns:
         ok &= (results["status"] == "ok").to_numpy()
     n_failed = int((~ok).sum())
-    n_untrusted = 0
     trusted = trusted_rows(results, trust_column)
     n_untrusted = int((ok & ~trusted).sum())
     ok &= trusted
@@ -302,8 +306,7 @@ def fit_study(
         "n_rows": data.n_rows,
         "n_failed": data.n_failed,
         "n_untrusted": data.n_untrusted,
-        "trust_columns": [] if trust_column is None else (
-            [trust_column] if isinstance(trust_column, str) else list(trust_column)),
+        "trust_columns": list(_trust_columns(trust_column)),
         "n_duplicates": data.n_duplicates,
         "n_used": data.n_used,
         "n_train": len(y),

@@ -116,9 +116,10 @@ def sensitivity_study(
         results = study.results()
         if target not in results.columns:
             raise InvalidParameter(f"target: {target!r} is not an output of {study.path}")
-        ok = results[(results["status"].astype(str) == "ok") & _trusted(results)]
-        extra["n_untrusted"] = int(((results["status"].astype(str) == "ok")
-                                    & ~_trusted(results)).sum())
+        done = results["status"].astype(str) == "ok"
+        trusted = _trusted(results)
+        ok = results[done & trusted]
+        extra["n_untrusted"] = int((done & ~trusted).sum())
         result = given_data_indices(
             problem, ok, pd.to_numeric(ok[target], errors="coerce"), method=method,
             seed=seed, num_resamples=num_resamples or 50, conf_level=conf_level, target=target,
