@@ -13,8 +13,10 @@ Two ways to vary the friction coefficient ``mu``:
   does not depend on ``mu``). One model, one projection basis, any ``mu`` (also beyond the
   operating range, to look for a coupling far away); modes are *tracked* from one ``mu`` to the
   next by the modal assurance criterion of their shapes (Hungarian assignment on ``1 - MAC``),
-  so that a pair of modes that approach and merge keeps its identity. ``damping=False`` drops
-  the damping matrix altogether (the classical undamped flutter picture).
+  so that a pair of modes that approach and merge keeps its identity. ``damping_scale``
+  multiplies the model's damping matrix: 0 drops it (the classical undamped flutter picture),
+  1 (default) is the model as documented, values in between show how much damping a coupling
+  survives (model card, section 6).
 
 :func:`coupling_events` then finds every branch that turns unstable and the branch it merged
 with (the nearest in frequency at the onset): the critical ``mu`` of mode coupling, if any.
@@ -161,7 +163,7 @@ def coupling_events(
 
 
 def _frozen_rows(parameters: Mapping[str, Any], mus: Sequence[float], *,
-                 reference_mu: float | None, damping: bool, confirm: bool,
+                 reference_mu: float | None, damping_scale: float, confirm: bool,
                  transverse_damping: bool | None):
     from fem.cea import complex_modes_full, complex_modes_projected
     from fem.pipeline import build_wiper, projection_basis, resolve_effects, split_parameters
@@ -181,7 +183,8 @@ def _frozen_rows(parameters: Mapping[str, Any], mus: Sequence[float], *,
     steps = []
     for mu in mus:
         A = frozen_assembly(model, float(mu))
-        cm = complex_modes_projected(A.M, A.C if damping else None, A.K, basis,
+        C = None if damping_scale == 0 else (A.C if damping_scale == 1 else damping_scale * A.C)
+        cm = complex_modes_projected(A.M, C, A.K, basis,
                                      band_hz=op.band_hz, return_shapes=True)
         osc = cm.damping_ratio <= 1.0  # overdamped roots are not modes (as in analyze)
         lam = cm.eigenvalues[osc].copy()
@@ -189,7 +192,7 @@ def _frozen_rows(parameters: Mapping[str, Any], mus: Sequence[float], *,
         if confirm:
             unstable = cm.unstable[osc]
             for i in np.flatnonzero(unstable):
-                full = complex_modes_full(A.M, A.C if damping else None, A.K,
+                full = complex_modes_full(A.M, C, A.K,
                                           near_hz=lam[i].imag / (2 * np.pi), n=8,
                                           shift_real_part=float(lam[i].real),
                                           return_shapes=False)
@@ -207,31 +210,35 @@ def eigenvalue_loci(
     *,
     frozen_preload: bool = False,
     reference_mu: float | None = None,
-    damping: bool = True,
+    damping_scale: float = 1.0,
     confirm: bool = True,
     transverse_damping: bool | None = None,
 ) -> dict[str, Any]:
     """Complex modes in the band at every friction coefficient of ``mus``.
 
     ``frozen_preload``: see the module docstring (``reference_mu``: the ``mu`` of the static
-    state, default the operating point's; ``damping=False``: no damping matrix;
-    ``transverse_damping`` overrides the operating point's). ``confirm``: every unstable
-    projected root is replaced by the nearest root of the full unsymmetric solve, as
-    :func:`fem.pipeline.analyze` does. Keys: ``loci`` (rows: ``friction_coefficient``,
-    ``mode`` = branch id (frozen: tracked by MAC; re-solved: frequency order), the mode
-    record), ``first_unstable_friction_coefficient``; frozen only (the branches of the
-    re-solved loci are not tracked): ``coupling`` (:func:`coupling_events`) and
-    ``max_real_root`` per ``mu`` (a positive one is a static divergence, not a mode).
+    state, default the operating point's; ``damping_scale``: factor on the model's damping
+    matrix, 0 to 10, 0 = undamped; ``transverse_damping`` overrides the operating point's).
+    ``confirm``: every unstable projected root is replaced by the nearest root of the full
+    unsymmetric solve, as :func:`fem.pipeline.analyze` does. Keys: ``loci`` (rows:
+    ``friction_coefficient``, ``mode`` = branch id (frozen: tracked by MAC; re-solved:
+    frequency order), the mode record), ``first_unstable_friction_coefficient``; frozen only
+    (the branches of the re-solved loci are not tracked): ``coupling``
+    (:func:`coupling_events`) and ``max_real_root`` per ``mu`` (a positive one is a static
+    divergence, not a mode).
     """
+    damping_scale = float(damping_scale)
+    if not (np.isfinite(damping_scale) and 0 <= damping_scale <= 10):
+        raise InvalidParameter(f"damping_scale: accepted range 0 to 10, got {damping_scale:g}")
     if not frozen_preload:
-        if reference_mu is not None or not damping or transverse_damping is not None:
+        if reference_mu is not None or damping_scale != 1 or transverse_damping is not None:
             raise InvalidParameter(
-                "frozen_preload: reference_mu, damping=False and transverse_damping need "
+                "frozen_preload: reference_mu, damping_scale and transverse_damping need "
                 "frozen_preload=True"
             )
         return _resolved_loci(parameters, mus, confirm=confirm)
     model, op, steps = _frozen_rows(parameters, mus, reference_mu=reference_mu,
-                                    damping=damping, confirm=confirm,
+                                    damping_scale=damping_scale, confirm=confirm,
                                     transverse_damping=transverse_damping)
     ids = track_modes([s[2] for s in steps])
     rows = []
@@ -251,7 +258,8 @@ def eigenvalue_loci(
         "frozen_preload": True,
         "reference_friction_coefficient": float(model.operating.friction_coefficient),
         "attack_angle_deg": float(model.preload.attack_angle_deg),
-        "damping": bool(damping),
+        "damping": damping_scale > 0,
+        "damping_scale": damping_scale,
         "transverse_damping": bool(op.transverse_damping),
         "first_unstable_friction_coefficient": critical,
         "coupling": coupling_events(rows),

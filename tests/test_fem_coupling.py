@@ -16,6 +16,7 @@ import sys
 import numpy as np
 import pytest
 
+from chatter import InvalidParameter
 from fem.cea import complex_modes_projected, stability_boundary
 from fem.loci import coupling_events, eigenvalue_loci, frozen_assembly, mac_matrix, track_modes
 from fem.pipeline import build_wiper, modes_up_to, split_parameters
@@ -121,7 +122,7 @@ def test_mode_coupling_emerges_from_the_model():
     two frequencies have merged (gap < 0.1 %) with real parts +-Re, and the unstable root is
     a root of the full unsymmetric solve (confirmed). Measured on the 0.1 grid: mu_c between
     1.6 and 1.7, 298.1 Hz (model card)."""
-    loci = eigenvalue_loci(UNLEANED, [0.0, 1.0, 1.6, 1.8], frozen_preload=True, damping=False,
+    loci = eigenvalue_loci(UNLEANED, [0.0, 1.0, 1.6, 1.8], frozen_preload=True, damping_scale=0.0,
                            confirm=True)
     by_mu: dict[float, list[dict]] = {}
     for r in loci["loci"]:
@@ -160,3 +161,50 @@ def test_cli_frozen_preload_needs_a_sweep():
     assert p.returncode == 2
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and "frozen_preload" in lines[0]
+
+
+@pytest.mark.slow
+def test_mode_coupling_survives_light_damping_and_every_mode_is_damped_at_mu_0():
+    """The same coupling with the model's damping matrix scaled by 0.1 (rubber loss factor
+    0.01 instead of 0.1, steel and glass scaled alike): at mu = 0 every root has a negative
+    real part; at 1.6 none is unstable; at 1.8 the 300 Hz pair has merged and one root is
+    unstable (confirmed by the full solve), its partner damped more than before. Measured
+    (model card, section 6): onset between 1.7 and 1.75; at 0.2 of the model's damping the
+    pair merges without turning unstable, so the documented rubber damping suppresses this
+    coupling."""
+    loci = eigenvalue_loci(UNLEANED, [0.0, 1.6, 1.8], frozen_preload=True, damping_scale=0.1,
+                           confirm=True)
+    assert loci["damping_scale"] == 0.1
+    by_mu: dict[float, list[dict]] = {}
+    for r in loci["loci"]:
+        by_mu.setdefault(r["friction_coefficient"], []).append(r)
+    assert max(r["real_part"] for r in by_mu[0.0]) < 0
+    assert not any(r["unstable"] for r in by_mu[1.6])
+    assert loci["first_unstable_friction_coefficient"] == 1.8
+    (event,) = [e for e in loci["coupling"] if e["friction_coefficient"] == 1.8]
+    assert event["merged"] and event["relative_gap"] < 2e-3
+    assert 290.0 < event["frequency_hz"] < 310.0
+    assert event["real_part"] > 0 > event["partner_real_part"]
+    # the pair exchanges damping: their real parts split, their sum stays (the signature of
+    # coupling, measured -25.6 -> -25.4 1/s)
+    before = {r["mode"]: r["real_part"] for r in by_mu[1.6]}
+    assert event["mode"] in before and event["partner"] in before
+    assert event["partner_real_part"] < before[event["partner"]] < 0
+    pair_sum = before[event["mode"]] + before[event["partner"]]
+    assert event["real_part"] + event["partner_real_part"] == pytest.approx(pair_sum, rel=0.1)
+    assert all(r["confirmed"] for r in by_mu[1.8] if r["unstable"])
+
+
+def test_damping_scale_is_checked():
+    with pytest.raises(InvalidParameter, match="damping_scale"):
+        eigenvalue_loci(UNLEANED, [0.0], frozen_preload=True, damping_scale=-1.0)
+    with pytest.raises(InvalidParameter, match="damping_scale"):
+        eigenvalue_loci(UNLEANED, [0.0], damping_scale=0.5)
+
+
+def test_cli_damping_scale_needs_a_frozen_preload():
+    p = subprocess.run([sys.executable, "-m", "studies", "analyze", "--mu-sweep", "0:1:3",
+                        "--damping-scale", "0.1"], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and "damping_scale" in lines[0]

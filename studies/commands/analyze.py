@@ -49,6 +49,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--reference-mu", type=number("reference_mu"), default=None,
                         metavar="MU", help="with --frozen-preload: mu of the static state "
                                            "(default: the operating point's)")
+    parser.add_argument("--damping-scale", type=number("damping_scale"), default=None,
+                        metavar="S", help="with --frozen-preload: factor on the model's "
+                                          "damping matrix, 0 (undamped) to 10 (default 1)")
 
 
 def _parameters(args: argparse.Namespace) -> dict:
@@ -87,6 +90,8 @@ def run(args: argparse.Namespace) -> int:
                                "--mu-sweep")
     if args.reference_mu is not None and not args.frozen_preload:
         raise InvalidParameter("reference_mu: needs --frozen-preload")
+    if args.damping_scale is not None and not args.frozen_preload:
+        raise InvalidParameter("damping_scale: needs --frozen-preload")
     if args.mu_sweep:
         from fem.loci import eigenvalue_loci, write_loci_csv
 
@@ -95,8 +100,9 @@ def run(args: argparse.Namespace) -> int:
             raise InvalidParameter(
                 f"reference_mu: accepted range 0 to 3, got {args.reference_mu:g}"
             )
+        scale = 1.0 if args.damping_scale is None else args.damping_scale
         loci = eigenvalue_loci(p, mus, frozen_preload=args.frozen_preload,
-                               reference_mu=args.reference_mu)
+                               reference_mu=args.reference_mu, damping_scale=scale)
         if args.csv:
             write_loci_csv(loci, args.csv)
         print_json(loci)
