@@ -52,6 +52,19 @@ PENALTY_FACTOR = 300.0
 PENALTY_LENGTH_M = 0.3e-3
 
 
+#: The preload's line search is nonmonotone (a watchdog in the spirit of Grippo, Lampariello
+#: and Lucidi, SIAM J. Numer. Anal. 23, 1986): a damped Newton step is accepted when its
+#: residual norm is below ``RESIDUAL_GROWTH`` times the largest of the last
+#: ``RESIDUAL_MEMORY`` norms, not only when it falls. Why: with friction the lip's tip is
+#: dragged over about the neck, and the monotone search (every step must lower the residual)
+#: halved nearly every step to 1/16-1/32 and crawled (baseline, default: 479 iterations,
+#: 10-20 s); letting the residual rise for a few steps gives Newton's full steps back (31
+#: iterations, 1.5 s) and the same state (u to 6e-14). Convergence is still to ``tol`` on
+#: the residual; a load step that does not get there is halved as before.
+RESIDUAL_GROWTH = 10.0
+RESIDUAL_MEMORY = 5
+
+
 @dataclass(frozen=True)
 class Preload:
     """The preloaded state of the section and what the linearisation about it needs."""
@@ -158,6 +171,7 @@ def solve_preload(
     max_newton: int = 40,
     max_total_newton: int = 800,
     rubber_modulus_scale: float = 1.0,
+    residual_growth: float = RESIDUAL_GROWTH,
 ) -> Preload:
     """Press the section onto the glass with ``line_load_n_m`` (N per m of blade) and slide it.
 
@@ -170,7 +184,8 @@ def solve_preload(
     (``load_fraction``): the record says so and sweeps can filter on it.
     ``rubber_modulus_scale`` multiplies the rubber's Lame constants (``fem.effects``,
     rubber temperature; 1 is the base model); the contact penalty is numerical and keeps
-    the reference modulus.
+    the reference modulus. ``residual_growth``: the line search's acceptance (see
+    :data:`RESIDUAL_GROWTH`); 1 is the monotone search (each step must lower the residual).
     """
     if not line_load_n_m > 0:
         raise InvalidParameter(f"arm_force_n: must be > 0, got line load {line_load_n_m:g} N/m")
@@ -178,6 +193,10 @@ def solve_preload(
         raise InvalidParameter(f"friction_coefficient: must be >= 0, got {friction_coefficient:g}")
     if sliding_sign not in (1, -1):
         raise InvalidParameter(f"sliding_sign: accepted values are +1 and -1, got {sliding_sign}")
+    if not (1.0 <= residual_growth <= 1e3):
+        raise InvalidParameter(
+            f"residual_growth: accepted range is 1 to 1000, got {residual_growth:g}"
+        )
     if not (0.05 <= rubber_modulus_scale <= 20.0):
         raise InvalidParameter(
             f"rubber_modulus_scale: accepted range is 0.05 to 20, got {rubber_modulus_scale:g}"
@@ -254,7 +273,7 @@ def solve_preload(
         load = line_load_n_m * lam
         mu_f = friction_coefficient * lam
         ok, state, its = _newton(
-            residual, T, u, mu_f, load, tol * line_load_n_m, max_newton, gaps
+            residual, T, u, mu_f, load, tol * line_load_n_m, max_newton, gaps, residual_growth
         )
         total += its
         if ok:
@@ -317,13 +336,19 @@ def _contact_step_limit(g0: np.ndarray, g1: np.ndarray) -> float:
     return float(max(np.min(frac), 1e-3))
 
 
-def _newton(residual, T, u0, mu_f, load, tol, max_newton, gaps):
-    """Damped Newton from ``u0``: (converged, ((u, residual outputs)), iterations)."""
+def _newton(residual, T, u0, mu_f, load, tol, max_newton, gaps, growth=1.0):
+    """Damped Newton from ``u0``: (converged, ((u, residual outputs)), iterations).
+
+    A step (after the contact step limit) is halved until no element inverts and its
+    residual norm is below ``growth`` times the largest of the last
+    :data:`RESIDUAL_MEMORY` norms (``growth = 1``: below the current norm, monotone).
+    """
     u = u0
     try:
         out = residual(u, mu_f, load)
     except ConvergenceError:
         return False, None, 0
+    history = [float(np.linalg.norm(out[0]))]
     for it in range(1, max_newton + 1):
         R, Kr = out[0], out[1]
         rn0 = np.linalg.norm(R)
@@ -331,18 +356,20 @@ def _newton(residual, T, u0, mu_f, load, tol, max_newton, gaps):
             return True, (u, out), it
         dz = spsolve(Kr, -R)
         alpha = _contact_step_limit(gaps(u), gaps(u + T @ dz))
+        accept = rn0 if growth == 1.0 else growth * max(history[-RESIDUAL_MEMORY:])
         while True:
             trial = u + alpha * (T @ dz)
             try:
                 out1 = residual(trial, mu_f, load)
             except ConvergenceError:
                 out1 = None
-            if out1 is not None and np.linalg.norm(out1[0]) < rn0:
+            if out1 is not None and np.linalg.norm(out1[0]) < accept:
                 break
             alpha /= 2
             if alpha < 1e-3:
                 return False, None, it
         u, out = trial, out1
+        history.append(float(np.linalg.norm(out[0])))
     return np.linalg.norm(out[0]) <= tol, (u, out), max_newton
 
 

@@ -42,6 +42,57 @@ def test_preload_insensitive_to_penalty_over_a_decade(coarse_section):
     assert a.attack_angle_deg == pytest.approx(b.attack_angle_deg, rel=0.05)
 
 
+def test_nonmonotone_line_search_reaches_the_monotone_state_in_fewer_iterations(
+    coarse_section,
+):
+    """The preload's nonmonotone line search (``fem.preload.RESIDUAL_GROWTH``) is a way to
+    the same equilibrium, not another model: at the calibrated friction both searches
+    converge, to the same displacements (measured 1e-14 relative here; over the 90 designs
+    of the five-parameter study both converge on, 4e-8 at most), and the nonmonotone one in
+    a fraction of the Newton iterations (measured 26 against 149 at the median)."""
+    mono = solve_preload(coarse_section, 10 / 0.6, 0.9, residual_growth=1.0)
+    nonmono = solve_preload(coarse_section, 10 / 0.6, 0.9)
+    assert mono.converged and nonmono.converged
+    np.testing.assert_allclose(nonmono.u, mono.u, rtol=0, atol=1e-6 * np.abs(mono.u).max())
+    assert nonmono.attack_angle_deg == pytest.approx(mono.attack_angle_deg, abs=1e-6)
+    assert 3 * nonmono.newton_iterations < mono.newton_iterations
+
+
+@pytest.mark.slow
+def test_nonmonotone_line_search_converges_where_the_monotone_one_stalled():
+    """Point 3 of the five-parameter study (narrow, tall neck, mu 0.59, 15 N): the monotone
+    search halved nearly every step and stopped at 71 % of the load after 800 iterations;
+    the nonmonotone one reaches the full load in about 60 (the lip leans 27 deg)."""
+    design = preset("baseline").with_(neck_width_mm=0.7724, neck_height_mm=1.3333,
+                                      shoulder_edge_mm=0.2424)
+    smesh = blade_section(design, "coarse")
+    mono = solve_preload(smesh, 15.064 / 0.6, 0.5944, residual_growth=1.0)
+    nonmono = solve_preload(smesh, 15.064 / 0.6, 0.5944)
+    assert not mono.converged and mono.load_fraction < 0.9
+    assert nonmono.converged and nonmono.newton_iterations < 200
+    assert nonmono.contact_force_n_m.sum() == pytest.approx(15.064 / 0.6, rel=1e-6)
+    assert abs(nonmono.attack_angle_deg) > abs(mono.attack_angle_deg)  # further at full load
+
+
+def test_residual_growth_is_checked(coarse_section):
+    with pytest.raises(InvalidParameter, match="residual_growth"):
+        solve_preload(coarse_section, 10 / 0.6, 0.5, residual_growth=0.5)
+
+
+def test_the_claw_is_the_same_spring_at_every_section_mesh():
+    """The claw's stiffness is shared by the vertebra nodes, not added per node (a per-node
+    spring made the claw stiffer with every section refinement: model card, section 6);
+    at coarse the node spring is the former 2e6 N/m, so coarse results did not change."""
+    from fem.assembly import CLAW_STIFFNESS_N_M, claw_node_stiffness_n_m
+    from fem.section_mesh import STEEL
+
+    for fidelity in ("coarse", "default", "fine"):
+        smesh = blade_section(preset("baseline"), fidelity)
+        n_nodes = len(np.unique(smesh.mesh.t[:, smesh.material == STEEL]))
+        assert claw_node_stiffness_n_m(smesh) * n_nodes == pytest.approx(CLAW_STIFFNESS_N_M)
+    assert claw_node_stiffness_n_m(blade_section(preset("baseline"), "coarse")) == 2e6
+
+
 @pytest.fixture(scope="module")
 def coarse_modal():
     return modal_analysis("baseline", "coarse")
