@@ -126,3 +126,39 @@ def test_cli_propose_json(study_dir, tmp_path):
     for entry in out["proposals"] + out["presets"]:
         assert {"parameters", "predicted", "verified", "verified_quiet"} <= set(entry)
     assert all(p["verified_quiet"] for p in out["proposals"])
+
+
+@pytest.fixture(scope="module")
+def sprag_study_dir(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("prop-sprag")
+    spec = "studies.proposals.toy:evaluate"
+    (root / "toy.toml").write_text(SPACE.replace(spec, spec + "_with_sprag"), encoding="utf-8")
+    space = doe.load_space(root / "toy.toml")
+    out = root / "toy"
+    doe.run_sweep(space, doe.design_lhs(space, 60, seed=1), toy.evaluate_with_sprag, out,
+                  backend="serial", jobs=1, progress=False)
+    return out
+
+
+def test_the_search_keeps_to_the_trusted_region(sprag_study_dir):
+    """Wide necks are untrusted (toy.evaluate_with_sprag). Without the trust constraint the
+    search follows the surrogate into them and verification cannot call anything quiet
+    there; with it every candidate keeps to necks the classifier trusts."""
+    free = propose_study(sprag_study_dir, n_trials=40, top_k=3, backend="serial", jobs=1,
+                         min_trust=0, study_name="free", write=False)
+    assert free.settings["trust_constraint"]["applied"] is False
+    assert any(c["parameters"]["neck_width_mm"] >= toy.SPRAG_NECK_WIDTH_MM
+               for c in free.candidates)
+    kept = propose_study(sprag_study_dir, n_trials=40, top_k=3, backend="serial", jobs=1,
+                         min_trust=0.9, study_name="kept", write=False)
+    setting = kept.settings["trust_constraint"]
+    assert setting["applied"] is True and setting["n_untrusted"] > 0
+    assert kept.candidates
+    for c in kept.candidates:
+        assert c["parameters"]["neck_width_mm"] < toy.SPRAG_NECK_WIDTH_MM + 0.05
+        assert c["all_converged"]  # every verified point trusted
+
+
+def test_min_trust_is_checked(sprag_study_dir):
+    with pytest.raises(InvalidParameter, match="min_trust"):
+        propose_study(sprag_study_dir, n_trials=1, min_trust=1.5, write=False)

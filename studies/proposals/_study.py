@@ -34,6 +34,7 @@ from studies.proposals._operating import operating_points
 from studies.proposals._presets import DEFAULT_PRESETS
 from studies.proposals._propose import ProposalReport, propose_designs
 from studies.proposals._search import open_storage
+from studies.proposals._trust import TRUST_OUTPUT, check_min_trust, fit_trust_classifier
 from surrogate.study import TRUST_COLUMNS
 
 __all__ = [
@@ -164,6 +165,7 @@ def propose_study(
     force: bool = False,
     model: Any = None,
     constraint_models: Mapping[str, Any] | None = None,
+    min_trust: float | None = 0.9,
     evaluator: str | Callable[..., Any] | None = None,
     jobs: int = 2,
     backend: str = "loky",
@@ -175,8 +177,12 @@ def propose_study(
     ``model``: the surrogate of ``target`` (default: fitted on the study and gated, refused
     unless it passed or ``force``). ``constraints``: ``(output, low, high)`` triples, each
     predicted by ``constraint_models[output]`` (default: a GP fitted on that column) and
-    checked again on the verified outputs. ``evaluator``: spec or callable used for the
-    verification (default: the study's, else ``fem:evaluate``, resolved lazily).
+    checked again on the verified outputs. ``min_trust``: the search keeps to designs whose
+    predicted probability of a trusted FE result (``_trust.fit_trust_classifier``) is at
+    least this at every operating point; None or 0 switches it off, and it is skipped (said
+    so in ``settings["trust_constraint"]``) when the study has no untrusted point to learn
+    from. ``evaluator``: spec or callable used for the verification (default: the
+    study's, else ``fem:evaluate``, resolved lazily).
     """
     import doe
     from studies.sensitivity import fit_study_surrogate, require_validated, resolve_evaluator
@@ -206,11 +212,13 @@ def propose_study(
         if c_model is None:
             c_model = fit_study_surrogate(study, output, seed=seed, validate=False)
         cons.append(OutputConstraint(output, _mean_std(c_model), low, high))
+    results = study.results()
+    trust_setting = _trust_constraint(results, study.space, check_min_trust(min_trust), seed,
+                                      cons)
     objective = RobustObjective(
         predict=_mean_std(model), operating=ops, held=dict(study.space.fixed), kappa=kappa,
         quantile=quantile, constraints=tuple(cons),
     )
-    results = study.results()
     seeds = results.loc[results["status"].astype(str) == "ok", list(design)]
     spec = evaluator if isinstance(evaluator, str) else None
     evaluate = evaluator if callable(evaluator) else resolve_evaluator(evaluator, study)
@@ -227,11 +235,28 @@ def propose_study(
     # not part of the stored search settings: the same storage may be named several ways
     report.settings["storage"] = storage or str(root / PROPOSALS_DIR / "optuna.journal")
     report.settings["gate"] = gate
+    report.settings["trust_constraint"] = trust_setting
     if hasattr(model, "summary"):
         report.settings["surrogate"] = model.summary()
     if write:
         write_proposal_report(report, root / REPORTS_DIR)
     return report
+
+
+def _trust_constraint(results: pd.DataFrame, space: Any, min_trust: float | None, seed: int,
+                      cons: list) -> dict[str, Any]:
+    """Append the trusted-region constraint to ``cons`` when there is a boundary to learn;
+    return what was done, for the report."""
+    if min_trust is None:
+        return {"applied": False, "reason": "switched off (min_trust 0)"}
+    from surrogate.encoding import InputEncoder
+
+    trust = fit_trust_classifier(results, InputEncoder.from_space(space), seed=seed)
+    if trust is None:
+        return {"applied": False, "min_trust": min_trust,
+                "reason": "no untrusted point in the study (or no trust flags): nothing to learn"}
+    cons.append(OutputConstraint(TRUST_OUTPUT, _mean_std(trust), low=min_trust))
+    return {"applied": True, "min_trust": min_trust, **trust.summary()}
 
 
 def _mean_std(model: Any) -> Callable[[pd.DataFrame], tuple[Any, Any]]:

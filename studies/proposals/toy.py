@@ -16,7 +16,8 @@ from __future__ import annotations
 import math
 from typing import Any
 
-__all__ = ["evaluate", "quiet_radius_mm", "worst_case_index"]
+__all__ = ["SPRAG_NECK_WIDTH_MM", "evaluate", "evaluate_with_sprag", "quiet_radius_mm",
+           "worst_case_index"]
 
 
 def evaluate(
@@ -69,3 +70,17 @@ def worst_case_index(
 def quiet_radius_mm(shoulder_edge_mm: float = 0.0) -> float:
     """Radius of the quiet disc around (1.6, 0.7) mm at the default operating box."""
     return math.sqrt((0.12 + 0.2 * shoulder_edge_mm) / 3.0)
+
+
+#: Necks at least this wide "sprag" in :func:`evaluate_with_sprag` (the FE model's divergent
+#: sliding states sit at wide necks too, docs/model-card.md section 10).
+SPRAG_NECK_WIDTH_MM = 1.4
+
+
+def evaluate_with_sprag(**parameters: Any) -> dict[str, Any]:
+    """:func:`evaluate` with an untrusted region: ``steady_sliding_stable`` is false for
+    necks at least :data:`SPRAG_NECK_WIDTH_MM` wide, which covers most of the quiet disc, so a
+    search that follows the surrogate alone ends where no result can be trusted."""
+    record = evaluate(**parameters)
+    record["steady_sliding_stable"] = bool(parameters["neck_width_mm"] < SPRAG_NECK_WIDTH_MM)
+    return record
