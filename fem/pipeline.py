@@ -74,7 +74,8 @@ OPERATING_KEYS = (
 )
 #: Flat form of the effect strengths (``effect_water_film = 0.3``), for sweep tables; the
 #: mapping form is ``effects = {"water_film": 0.3}``. Both may be given if they agree.
-EFFECT_KEYS = tuple(f"effect_{name}" for name in EFFECT_LIBRARY)
+EFFECT_PREFIX = "effect_"
+EFFECT_KEYS = tuple(EFFECT_PREFIX + name for name in EFFECT_LIBRARY)
 ACCEPTED_KEYS = ("design", "fidelity", "verify", "confirm", "reuse_preload", "effects",
                  *DESIGN_KEYS, *OPERATING_KEYS, *EFFECT_KEYS)
 
@@ -94,7 +95,7 @@ def resolve_effects(params: Mapping[str, Any]) -> Effects:
     for key in EFFECT_KEYS:
         if params.get(key) is None:
             continue
-        name = key[len("effect_"):]
+        name = key[len(EFFECT_PREFIX):]
         if name in strengths and strengths[name] != params[key]:
             raise InvalidParameter(
                 f"{key}: {params[key]!r} disagrees with effects.{name} = {strengths[name]!r}"
@@ -500,7 +501,7 @@ evaluate.parameter_ranges = {  # type: ignore[attr-defined]
     "confirm": (True, False),
     "reuse_preload": (True, False),
     # effect strengths (fem.effects.LIBRARY: unit and meaning), flat or as effects={...}
-    **{f"effect_{e.name}": (0.0, e.max_strength) for e in EFFECT_LIBRARY.values()},
+    **{EFFECT_PREFIX + e.name: (0.0, e.max_strength) for e in EFFECT_LIBRARY.values()},
 }
 
 

@@ -93,12 +93,25 @@ def _trust_columns(trust_column: str | tuple[str, ...] | None) -> tuple[str, ...
 def trusted_rows(
     results: pd.DataFrame, trust_column: str | tuple[str, ...] | None = TRUST_COLUMNS
 ) -> np.ndarray:
-    """Boolean mask: every present trust column true (True everywhere for ``None``)."""
+    """Boolean mask: every present trust column true (True everywhere for ``None``).
+
+    True is ``True``/``1``/``1.0`` (boolean Parquet columns, or upcast ones) or, for tables
+    read back from CSV, the strings ``"true"``/``"1"``/``"yes"`` in any case; anything else
+    (False, 0, NaN, None, other strings) is untrusted. The one rule for the surrogates, the
+    sensitivity studies and the proposals' verification.
+    """
     mask = np.ones(len(results), dtype=bool)
     for col in _trust_columns(trust_column):
         if col in results.columns:
-            mask &= results[col].map(lambda v: v is True or v == 1).to_numpy(dtype=bool)
+            mask &= results[col].map(_is_true).to_numpy(dtype=bool)
     return mask
+
+
+def _is_true(value: object) -> bool:
+    if isinstance(value, str):
+        return value.strip().lower() in {"true", "1", "yes"}
+    return value is True or (isinstance(value, bool | np.bool_ | int | np.integer | float
+                                        | np.floating) and bool(value == 1))
 
 
 def training_data(

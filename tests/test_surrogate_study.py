@@ -210,3 +210,14 @@ def test_categorical_input_and_space_filling_subset(tmp_path):
                         "glass": ["dry", "wet"]})
     truth = [_glass_flutter(**r)["flutter_margin"] for r in pts.to_dict("records")]
     np.testing.assert_allclose(sur.predict(pts)["flutter_margin_mean"], truth, atol=5e-3)
+
+
+def test_trusted_rows_is_one_rule_for_booleans_numbers_and_csv_strings():
+    from surrogate.study import trusted_rows
+
+    flags = pd.DataFrame({"converged": [True, False, 1, 0, 1.0, np.nan, "True", "false",
+                                        "yes", None, np.True_, "maybe"]})
+    assert trusted_rows(flags, ("converged",)).tolist() == [
+        True, False, True, False, True, False, True, False, True, False, True, False]
+    assert trusted_rows(flags, None).all()
+    assert trusted_rows(flags, ("absent",)).all()  # a study without the flag trusts all

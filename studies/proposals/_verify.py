@@ -17,7 +17,7 @@ import pandas as pd
 
 from chatter import InvalidParameter
 from studies.proposals._objective import OutputConstraint, RobustObjective
-from surrogate.study import TRUST_COLUMNS
+from surrogate.study import TRUST_COLUMNS, trusted_rows
 
 __all__ = ["Runner", "summarize_verification", "verification_table", "verify_designs"]
 
@@ -64,10 +64,7 @@ def summarize_verification(
         ok &= (results["status"].astype(str) == "ok").to_numpy()
     # trusted: the preload converged and the sliding state does not diverge statically
     # (surrogate.study.TRUST_COLUMNS); a design is verified quiet only on trusted results
-    converged = ok.copy()
-    for col in TRUST_COLUMNS:
-        if col in results.columns:
-            converged &= results[col].map(_truthy).to_numpy(dtype=bool)
+    converged = ok & trusted_rows(results, TRUST_COLUMNS)
     rows = []
     for label in dict.fromkeys(row_labels):
         sel = row_labels == label
@@ -121,11 +118,3 @@ def verify_designs(
         columns=[c for c in results.columns if c in table.columns])], axis=1)
     return summary, raw
 
-
-def _truthy(v: Any) -> bool:
-    if isinstance(v, str):
-        return v.strip().lower() in {"true", "1", "yes"}
-    try:
-        return bool(v) and not (isinstance(v, float) and np.isnan(v))
-    except (TypeError, ValueError):
-        return False
