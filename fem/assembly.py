@@ -4,9 +4,13 @@ Coordinates, stacked: the blade's reduced coordinates, the frame's free coordina
 hinges, ties and supports are eliminated), the windscreen's modal coordinates. Couplings:
 
 * **claws** (blade - third/second levers, the reference's "tie"): at each claw station the
-  displacement of every vertebra node of the section equals the rigid motion of the claw
-  node (penalty springs ``CLAW_PENALTY_N_M`` per coupled point and direction, shown to be
-  stiff enough: a decade more changes the assembly modes below 500 Hz by < 0.1 %, test);
+  displacement of every vertebra node of the section is tied to the rigid motion of the
+  claw node by springs; each claw has the stiffness ``CLAW_STIFFNESS_N_M`` per direction,
+  shared equally by the vertebra nodes (the same claw at every mesh). The claw is *not*
+  rigid: ten times stiffer claws raise the 297 / 428 Hz assembly modes by 6 / 16 %, so its
+  stiffness is a model assumption (docs/model-card.md, section 4). An earlier version put a
+  fixed spring on every node, which made the claw stiffer with every refinement of the
+  section (the 428 Hz mode rose 428 -> 434 -> 457 -> 464 Hz over four section meshes);
 * **contact** (lip tip - glass): the preload's contact points, each a normal penalty spring
   per unit length between the lip's vertical displacement and the glass's, integrated along
   the blade by Gauss quadrature;
@@ -33,10 +37,12 @@ from fem.blade import Blade, gauss_stations
 from fem.glass import PlateModes
 from fem.levers import LeverTree
 from fem.section_basis import region_dofs
-from fem.section_mesh import STEEL
+from fem.section_mesh import STEEL, SectionMesh
 
-#: Claw penalty (N/m per coupled vertebra point and direction).
-CLAW_PENALTY_N_M = 2e6
+#: Stiffness of one claw (N/m per direction), shared equally by the section's vertebra nodes.
+#: The value is the former per-node penalty (2e6 N/m) times the 12 vertebra nodes of the
+#: coarse section, so coarse results are unchanged.
+CLAW_STIFFNESS_N_M = 2.4e7
 
 
 @dataclass(frozen=True)
@@ -104,6 +110,12 @@ def claw_coupling(blade: Blade, tree: LeverTree) -> tuple[sp.csr_matrix, sp.csr_
         S = frame.selection_matrix([node] * yz.shape[1], ("ux", "uy", "uz"), offsets_m=offsets)
         rows_f.append(S)
     return sp.vstack(rows_b).tocsr(), sp.vstack(rows_f).tocsr()
+
+
+def claw_node_stiffness_n_m(smesh: SectionMesh) -> float:
+    """Spring per vertebra node and direction: the claw's stiffness over the node count."""
+    n_nodes = len(np.unique(smesh.mesh.t[:, smesh.material == STEEL]))
+    return CLAW_STIFFNESS_N_M / n_nodes
 
 
 def _node_z(frame, node: int) -> float:
@@ -189,7 +201,7 @@ def assemble(
     # claws
     Sb, Sf = claw_coupling(blade, tree)
     G = lift(Sb, sl["blade"]) - lift(Sf, sl["frame"])
-    K = K + CLAW_PENALTY_N_M * (G.T @ G)
+    K = K + claw_node_stiffness_n_m(blade.smesh) * (G.T @ G)
     Kfric = sp.csr_matrix((n, n))
     rows = None
     if contact is not None:

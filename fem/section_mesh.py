@@ -39,11 +39,15 @@ _PRESENT = {
 }
 _STEEL = {"groove": {0, 1, 5, 6}}
 
-#: subdivisions per logical column and per band, by fidelity
+#: subdivisions per logical column and per band, by fidelity. Chosen by the convergence of
+#: the assembly modes below 500 Hz (docs/model-card.md, section 6): the vertebra columns (0,
+#: 1, 5, 6; where the claws act) and the lip's core column carry the mesh error of the
+#: lateral blade-lever modes and of the contact modes; default -> fine within 0.6 %. Coarse
+#: is the reconciliation's fidelity and is kept as it was.
 _DIVISIONS = {
     "coarse": {"columns": (1, 1, 1, 1, 1, 1, 1), "bands": (3, 1, 1, 1, 1, 1)},
-    "default": {"columns": (2, 1, 2, 2, 2, 1, 2), "bands": (6, 2, 2, 1, 1, 1)},
-    "fine": {"columns": (3, 2, 3, 4, 3, 2, 3), "bands": (10, 3, 4, 2, 1, 2)},
+    "default": {"columns": (6, 4, 2, 4, 2, 4, 6), "bands": (6, 2, 2, 1, 1, 1)},
+    "fine": {"columns": (6, 4, 3, 4, 3, 4, 6), "bands": (10, 3, 4, 2, 1, 2)},
 }
 
 

@@ -10,10 +10,12 @@ from fem.pipeline import analyze, modal_analysis
 pytestmark = pytest.mark.slow
 
 
-@pytest.mark.xfail(strict=True, reason="measured: all assembly modes below 420 Hz within "
-                   "0.96 %, the 428.5 Hz mode 1.37 % (docs/model-card.md)")
 def test_assembly_modes_converge_from_default_to_fine():
-    """Mesh convergence: assembly modes below 500 Hz within 1 % from default to fine."""
+    """Mesh convergence: assembly modes below 500 Hz within 1 % from default to fine.
+
+    Measured 0.56 % (the 366 Hz lateral blade-lever mode); the sequence over finer section
+    meshes and the contact modes' caveat are in docs/model-card.md, section 6.
+    """
     d = np.array(modal_analysis("baseline", "default")["assembly_hz"])
     f = np.array(modal_analysis("baseline", "fine")["assembly_hz"])
     n = min(len(d), len(f))
