@@ -219,6 +219,14 @@ def _preload(design: BladeDesign, fidelity: str, line_load_n_m: float, mu: float
     )
 
 
+#: First guess of the number of real modes below the projection cutoff, per fidelity
+#: (``modes_up_to`` grows it by 1.5x while the cutoff is not reached, which costs a second
+#: Lanczos run). Measured below 1.5 kHz on 13 Dec: coarse 102 (baseline), default 110-122
+#: (the six presets), fine 133; the guesses leave 15-35 % margin so that one run suffices.
+#: A fixed table, not a memory of the last run: the same inputs give the same numbers.
+PROJECTION_K0 = {"coarse": 120, "default": 150, "fine": 160}
+
+
 def projection_basis(
     model: WiperModel,
     *,
@@ -255,7 +263,7 @@ def projection_basis(
     """
     A = model.assembly
     cutoff = projection_cutoff_hz(model.operating.band_high_hz) if cutoff_hz is None else cutoff_hz
-    modes = modes_up_to(A.K_sym, A.M, float(cutoff))
+    modes = modes_up_to(A.K_sym, A.M, float(cutoff), k0=PROJECTION_K0.get(model.fidelity, 120))
     inband = modes.shapes[:, modes.frequency_hz <= model.operating.band_high_hz]
     loads = []
     if static_correction:
