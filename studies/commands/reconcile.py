@@ -20,9 +20,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "reference chatter_measurements layout), or a reference directory")
     parser.add_argument("--effects", default="all",
                         help="candidate effects: 'all' or NAME,NAME,... (default all)")
-    parser.add_argument("--model", default="fem:evaluate",
-                        help="'toy' (analytic toy wiper) or module:function evaluator "
-                        "(default fem:evaluate)")
+    parser.add_argument("--model", default="fem:emulator",
+                        help="'fem:emulator' (FE records on per-condition grids, "
+                        "interpolated; the default), 'fem:evaluate' (direct FE: far too slow "
+                        "here), 'toy' (analytic toy wiper) or module:function evaluator")
+    parser.add_argument("--grid-friction", type=int, default=None, metavar="N",
+                        help="fem:emulator: friction nodes per condition, 2-9 (default 4)")
+    parser.add_argument("--grid-strength", type=int, default=None, metavar="N",
+                        help="fem:emulator: strength nodes per effect incl. 0, 2-7 "
+                        "(default 3)")
+    parser.add_argument("--cache", metavar="DIR", default=None,
+                        help="fem:emulator: FE record cache, resumable (default "
+                        "DIR/fe-cache with --out, else none)")
+    parser.add_argument("--jobs", type=int, default=None,
+                        help="fem:emulator: FE worker processes (default 2)")
     parser.add_argument("--json", action="store_true", help="print the JSON report on stdout")
     parser.add_argument("--out", metavar="DIR", default=None,
                         help="write reconcile.json/.md/.html into DIR")
@@ -49,7 +60,12 @@ def run(args: argparse.Namespace) -> int:
 
     path = Path(args.measured)
     data = convert_reference(path) if path.is_dir() else read_measurements(path)
-    model = resolve_model(args.model)
+    emulated = args.model == "fem:emulator"
+    cache = args.cache
+    if cache is None and emulated and args.out:
+        cache = str(Path(args.out) / "fe-cache")
+    model = resolve_model(args.model, n_friction=args.grid_friction,
+                          n_strength=args.grid_strength, cache_dir=cache, jobs=args.jobs)
     effects = None if args.effects.strip() == "all" else [
         e.strip() for e in args.effects.split(",") if e.strip()]
     options = ReconcileOptions(alpha=args.alpha, seed=args.seed, n_bootstrap=args.n_bootstrap)

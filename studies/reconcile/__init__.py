@@ -3,11 +3,12 @@ effect the data support, and how much of the gap it closes.
 
 Pieces: the model protocol and its cache (:mod:`.model`), the analytic toy wiper used to test
 everything (:mod:`.toy`), an adapter for per-point evaluators such as ``fem.evaluate``
-(:mod:`.fe_model`), the measurement schema and readers (:mod:`.measurements`), synthetic
-measurements (:mod:`.synthesize`), the workflow (:mod:`.workflow`) and the report
-(:mod:`.report`). See docs/reconcile.md.
+(:mod:`.fe_model`), the FE emulator (:mod:`.emulator`), the measurement schema and readers
+(:mod:`.measurements`), synthetic measurements (:mod:`.synthesize`), the workflow
+(:mod:`.workflow`) and the report (:mod:`.report`). See docs/reconcile.md.
 """
 
+from studies.reconcile.emulator import FEComponentModes, FEEmulator, fe_emulator
 from studies.reconcile.fe_model import EvaluatorModel, fem_effect_specs, resolve_model
 from studies.reconcile.measurements import (
     SCHEMA_COLUMNS,
@@ -35,6 +36,9 @@ __all__ = [
     "CachedModel",
     "EffectSpec",
     "EvaluatorModel",
+    "FEComponentModes",
+    "FEEmulator",
+    "fe_emulator",
     "fem_effect_specs",
     "Fit",
     "ForwardModel",

@@ -25,7 +25,7 @@ import pandas as pd
 from chatter import InvalidParameter
 from studies.reconcile.model import EffectSpec, ForwardModel, check_effects, check_params
 
-__all__ = ["EvaluatorModel", "fem_effect_specs", "resolve_model"]
+__all__ = ["MODEL_NAMES", "EvaluatorModel", "fem_effect_specs", "resolve_model"]
 
 Record = Mapping[str, object]
 
@@ -57,8 +57,10 @@ class EvaluatorModel:
     ``calibration_parameters`` default: the friction coefficient on dry and on wet glass
     (used on rows whose ``friction_coefficient`` is unknown). ``fixed`` is merged into every
     call (e.g. ``{"fidelity": "coarse"}``); ``default_arm_force_n`` fills unknown arm forces.
-    Modal-test rows return ``component_modes(component, mode, params)`` when given, else NaN
-    (the workflow then ignores them).
+    Modal-test rows return ``component_modes(component, mode, row)`` (``row``: the
+    conditions row as a mapping) when given, else NaN (the workflow then ignores them).
+    With ``band_hz`` the predictions read the record's modes (``mode_frequencies_hz``,
+    ``mode_real_parts``) in that band only, as the emulator does.
     """
 
     instability_scale_per_s = 5.0
@@ -70,9 +72,10 @@ class EvaluatorModel:
         calibration_parameters: Mapping[str, tuple[float, float, float]] | None = None,
         fixed: Mapping[str, object] | None = None,
         default_arm_force_n: float = 10.0,
-        component_modes: Callable[[str, int, Mapping[str, float]], float] | None = None,
+        component_modes: Callable[[str, int, Mapping], float] | None = None,
         map: Callable = map,  # noqa: A002 - the builtin is the serial default
         name: str = "evaluator",
+        band_hz: tuple[float, float] | None = None,
     ) -> None:
         if not (math.isfinite(default_arm_force_n) and default_arm_force_n > 0):
             raise InvalidParameter(
@@ -89,6 +92,11 @@ class EvaluatorModel:
         self.component_modes = component_modes
         self.map = map
         self.name = name
+        if band_hz is not None:
+            from studies.reconcile.emulator import check_band
+
+            band_hz = check_band(band_hz)
+        self.band_hz = band_hz
 
     def _point(self, row: Mapping, params: Mapping[str, float],
                strengths: Mapping[str, float]) -> dict:
@@ -150,9 +158,19 @@ class EvaluatorModel:
             if k is None:
                 if self.component_modes is not None:
                     out["frequency_hz"][i] = self.component_modes(
-                        str(records[i].get("component")), int(records[i].get("mode")), params)
+                        str(records[i].get("component")), int(records[i].get("mode")),
+                        records[i])
                 continue
             rec = results[k]
+            if self.band_hz is not None:  # the record's modes in the chatter band only
+                from studies.reconcile.emulator import band_summary
+
+                (out["dominant_frequency_hz"][i], out["instability_index"][i],
+                 out["unstable_frequencies_hz"][i], out["mode_frequencies_hz"][i],
+                 out["least_stable_frequency_hz"][i]) = band_summary(
+                    rec.get("mode_frequencies_hz") or [], rec.get("mode_real_parts") or [],
+                    self.band_hz)
+                continue
             f = rec.get("dominant_frequency_hz")
             out["dominant_frequency_hz"][i] = np.nan if f is None else float(f)
             out["instability_index"][i] = float(rec.get("instability_index", np.nan))
@@ -165,17 +183,53 @@ class EvaluatorModel:
         return pd.DataFrame(out, index=conditions.index)
 
 
-def resolve_model(spec: str) -> ForwardModel:
-    """A model from its CLI name: ``toy`` (the analytic toy wiper) or ``module:function``
-    (an evaluator such as ``fem:evaluate``, imported only now, wrapped in
-    :class:`EvaluatorModel`)."""
+#: Model names of the CLI besides ``module:function``.
+MODEL_NAMES = ("toy", "fem:emulator", "fem:evaluate")
+
+
+def resolve_model(
+    spec: str,
+    *,
+    n_friction: int | None = None,
+    n_strength: int | None = None,
+    cache_dir: str | None = None,
+    jobs: int | None = None,
+) -> ForwardModel:
+    """A model from its CLI name.
+
+    ``toy``: the analytic toy wiper. ``fem:emulator``: the FE emulator
+    (:func:`studies.reconcile.emulator.fe_emulator`; grid sizes ``n_friction`` x
+    ``n_strength``, records cached in ``cache_dir``, ``jobs`` FE workers, default 2).
+    ``fem:evaluate``: direct FE (one FE run per operating point and prediction: the
+    emulator's reference, too slow for a reconciliation, used by ``chatter synthesize``),
+    at the emulator's settings and with its component modes. Any other ``module:function``:
+    that evaluator, imported only now, wrapped in :class:`EvaluatorModel`. The emulator
+    options are accepted with ``fem:emulator`` only.
+    """
+    options = {"n_friction": n_friction, "n_strength": n_strength, "cache_dir": cache_dir,
+               "jobs": jobs}
+    given = [k for k, v in options.items() if v is not None]
+    if given and spec != "fem:emulator":
+        raise InvalidParameter(
+            f"{given[0]}: an option of --model fem:emulator only, got --model {spec!r}")
     if spec == "toy":
         from studies.reconcile.toy import ToyWiperModel
 
         return ToyWiperModel()
+    if spec == "fem:emulator":
+        from studies.reconcile.emulator import fe_emulator, joblib_map
+
+        n_jobs = 2 if jobs is None else jobs
+        if isinstance(n_jobs, bool) or not isinstance(n_jobs, int) or n_jobs < 1:
+            raise InvalidParameter(f"jobs: expected a positive integer, got {jobs!r}")
+        return fe_emulator(n_friction=4 if n_friction is None else n_friction,
+                           n_strength=3 if n_strength is None else n_strength,
+                           cache_dir=cache_dir, map=map if n_jobs == 1 else joblib_map(n_jobs))
     module, _, attr = spec.partition(":")
     if not module or not attr:
-        raise InvalidParameter(f"model: expected 'toy' or 'module:function', got {spec!r}")
+        raise InvalidParameter(
+            f"model: expected one of {', '.join(MODEL_NAMES)} or 'module:function', "
+            f"got {spec!r}")
     try:
         evaluate = getattr(importlib.import_module(module), attr)
     except (ImportError, AttributeError) as exc:
@@ -183,7 +237,10 @@ def resolve_model(spec: str) -> ForwardModel:
             f"model {spec!r}: cannot be imported ({type(exc).__name__}: {exc}); "
             "try --model toy"
         ) from exc
-    if spec == "fem:evaluate":  # the FE effect library; one preload per condition reused
-        return EvaluatorModel(evaluate, effects=fem_effect_specs(),
-                              fixed={"fidelity": "coarse", "reuse_preload": True}, name=spec)
+    if spec == "fem:evaluate":  # the FE effect library at the emulator's settings
+        from studies.reconcile.emulator import FE_CHATTER_BAND_HZ, FE_FIXED, FEComponentModes
+
+        return EvaluatorModel(evaluate, effects=fem_effect_specs(), fixed=FE_FIXED,
+                              component_modes=FEComponentModes("coarse"),
+                              band_hz=FE_CHATTER_BAND_HZ, name=spec)
     return EvaluatorModel(evaluate, fixed={"fidelity": "coarse"}, name=spec)

@@ -114,8 +114,12 @@ def render_markdown(result: dict) -> str:
                                          for r in result["ignored_rows"])]
     t = result["timings_s"]
     lines += ["", f"Time: {_fmt(t['total'])} s total, {_fmt(t['model'])} s in the model "
-              f"({t['n_model_evaluations']} evaluations), {_fmt(t['statistics'])} s statistics.",
-              ""]
+              f"({t['n_model_evaluations']} evaluations), {_fmt(t['statistics'])} s statistics."]
+    if "fe" in t:  # an emulator: its FE runs are part of the model time
+        lines += [f"FE runs building the emulator: {t['n_fe_runs']} ({_fmt(t['fe'])} s wall), "
+                  f"{t['n_fe_cache_hits']} records from the cache, {t['n_conditions']} "
+                  f"operating conditions; interpolation {_fmt(t['interpolation'])} s."]
+    lines += [""]
     return "\n".join(lines)
 
 

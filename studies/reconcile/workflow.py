@@ -415,16 +415,21 @@ def _separating_measurement(model: CachedModel, data: pd.DataFrame, fit_a: Fit,
                             fit_b: Fit) -> dict:
     """The condition (within the measured ranges) where the two fitted models differ most."""
     operating = data[data["kind"] != "modal_test"]
-    grid_cols = {}
-    for col in ("design", "glass", "speed_rad_s", "arm_force_n"):
-        values = operating[col].dropna().unique().tolist()
-        if col in ("speed_rad_s", "arm_force_n") and values:
-            lo, hi = min(values), max(values)
-            values = sorted(set(values) | {lo, hi, 0.5 * lo, 1.5 * hi})
-        grid_cols[col] = values or [np.nan]
-    rows = [dict(zip(grid_cols, combo, strict=True))
-            for combo in itertools.product(*grid_cols.values())]
-    grid = pd.DataFrame(rows)
+    cols = ["design", "glass", "speed_rad_s", "arm_force_n"]
+    if getattr(model.model, "expensive_conditions", False):
+        # an emulator builds FE grids per new condition: stay on the measured ones
+        grid = operating[cols].drop_duplicates().reset_index(drop=True)
+    else:
+        grid_cols = {}
+        for col in cols:
+            values = operating[col].dropna().unique().tolist()
+            if col in ("speed_rad_s", "arm_force_n") and values:
+                lo, hi = min(values), max(values)
+                values = sorted(set(values) | {lo, hi, 0.5 * lo, 1.5 * hi})
+            grid_cols[col] = values or [np.nan]
+        rows = [dict(zip(grid_cols, combo, strict=True))
+                for combo in itertools.product(*grid_cols.values())]
+        grid = pd.DataFrame(rows)
     first = operating.iloc[0] if len(operating) else data.iloc[0]
     for col in ("neck_width_mm", "neck_height_mm", "shoulder_edge_mm"):
         grid[col] = grid["design"].map(
@@ -453,6 +458,21 @@ def _separating_measurement(model: CachedModel, data: pd.DataFrame, fit_a: Fit,
         "stability_differs": bool(flips[i]),
         "difference_hz": _num(diff[i]),
     }
+
+
+def _timings(cached: CachedModel, total: float, stats_model: Mapping) -> dict:
+    """Total, inside the model, the rest (statistics); for an emulator also the FE runs it
+    made to build its grids (``fe``, part of ``model``) and their counts."""
+    out = {"total": total, "model": stats_model["model_time_s"],
+           "statistics": total - stats_model["model_time_s"],
+           "n_model_evaluations": stats_model["n_evaluations"]}
+    inner = getattr(cached.model, "stats", None)
+    if callable(inner):
+        fe = inner()
+        out.update({"fe": fe["fe_time_s"], "interpolation": out["model"] - fe["fe_time_s"],
+                    "fe_cpu": fe["fe_cpu_time_s"], "n_fe_runs": fe["n_fe_runs"],
+                    "n_fe_cache_hits": fe["n_cache_hits"], "n_conditions": fe["n_conditions"]})
+    return out
 
 
 def _num(v) -> float | None:
@@ -637,8 +657,6 @@ def reconcile(
         "model": getattr(cached, "name", "model"),
         "n_observations": int(len(data)),
         "ignored_rows": ignored,
-        "timings_s": {"total": total, "model": stats_model["model_time_s"],
-                      "statistics": total - stats_model["model_time_s"],
-                      "n_model_evaluations": stats_model["n_evaluations"]},
+        "timings_s": _timings(cached, total, stats_model),
         "options": {k: getattr(options, k) for k in options.__dataclass_fields__},
     }

@@ -1,0 +1,302 @@
+"""The FE emulator: grids, disk cache and resume, tracking and interpolation, on a fake evaluator.
+
+The fake has the FE record's keys and a closed form (three complex modes depending smoothly on
+friction and two effect strengths), so every claim is checked in milliseconds; the real FE
+comparison is a slow test at the end.
+"""
+
+import json
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from chatter import InvalidParameter
+from studies.reconcile import (
+    EffectSpec,
+    EvaluatorModel,
+    FEEmulator,
+    ReconcileOptions,
+    reconcile,
+    synthesize,
+)
+
+EFFECTS = {
+    "film": EffectSpec("film", 0.8, "water film", "share", "wet rows only"),
+    "stiff": EffectSpec("stiff", 1.0, "contact stiffening", "1", "all rows"),
+}
+
+
+def fake_modes(p):
+    """(frequencies, real parts) of the fake's three modes at FE parameters ``p``."""
+    mu = p["friction_coefficient"]
+    fx = p.get("effects", {})
+    film = fx.get("film", 0.0) if p["glass"] == "wet" else 0.0
+    stiff = fx.get("stiff", 0.0)
+    m = mu * (1 - film)
+    v, force = p["speed_rad_s"], p["arm_force_n"]
+    f = [11.0 + 0.8 * m + 0.1 * force + 2.0 * stiff,
+         37.0 + 3.0 * m**2 + 6.0 * stiff - 0.5 * v,
+         77.0 - 2.0 * m + 1.5 * stiff]
+    r = [12.0 * (m - 0.6) - 0.8 * v + 1.5 * stiff,
+         9.0 * (m - 0.8) + 4.0 * stiff**2 - 0.1 * force,
+         -6.0 + 2.0 * m * (1 + stiff)]
+    return f, r
+
+
+def fake_record(p):
+    f, r = fake_modes(p)
+    k = int(np.argmax(r))
+    return {"instability_index": float(r[k]),
+            "dominant_frequency_hz": float(f[k]) if r[k] > 0 else None,
+            "least_stable_frequency_hz": float(f[k]),
+            "unstable_frequencies_hz": [float(a) for a, b in zip(f, r, strict=True) if b > 0],
+            "mode_frequencies_hz": [float(a) for a in f],
+            "mode_real_parts": [float(b) for b in r],
+            "chatter_index": None, "converged": True}
+
+
+class FakeFE:
+    """The fake evaluator, counting its calls."""
+
+    def __init__(self):
+        self.calls = []
+
+    def __call__(self, p):
+        self.calls.append(json.dumps(p, sort_keys=True))
+        return fake_record(p)
+
+
+def component_modes(component, mode, row):
+    return {"rubber_blade": [40.0, 150.0]}.get(component, [])[mode - 1:mode][0] \
+        if component == "rubber_blade" and mode <= 2 else math.nan
+
+
+def emulator(fe=None, **kw):
+    kw.setdefault("n_friction", 4)
+    kw.setdefault("n_strength", 3)
+    return FEEmulator(fe or FakeFE(), effects=EFFECTS, component_modes=component_modes,
+                      evaluator_id="fake", **kw)
+
+
+def rows(**over):
+    base = {"glass": ["dry", "wet", "wet"], "speed_rad_s": [1.8, 1.8, 2.5],
+            "arm_force_n": [10.0, 10.0, 12.0], "friction_coefficient": [np.nan] * 3,
+            "kind": ["operating"] * 3, "neck_width_mm": 1.0, "neck_height_mm": 1.0,
+            "shoulder_edge_mm": 0.0}
+    base.update(over)
+    return pd.DataFrame(base)
+
+
+def fe_point(row, mu, effects=None):
+    p = {"neck_width_mm": 1.0, "neck_height_mm": 1.0, "shoulder_edge_mm": 0.0,
+         "arm_force_n": row["arm_force_n"], "speed_rad_s": row["speed_rad_s"],
+         "glass": row["glass"], "friction_coefficient": mu}
+    if effects:
+        p["effects"] = effects
+    return p
+
+
+def test_grid_runs_base_column_and_one_grid_per_effect_and_skips_inactive_effects():
+    fe = FakeFE()
+    em = emulator(fe)
+    table = rows()
+    em.predict(table, {}, {})
+    assert len(fe.calls) == 3 * 4  # 3 conditions x 4 friction nodes
+    em.predict(table, {}, {"film": 0.3})
+    # wet conditions: 4 x 2 non-zero strengths; dry: the probe at full strength only
+    assert len(fe.calls) == 12 + 2 * 8 + 1
+    em.predict(table, {}, {"film": 0.5})  # grids exist: no FE run
+    assert len(fe.calls) == 29
+    assert em.stats()["n_fe_runs"] == 29
+    nodes = np.linspace(0.3, 1.5, 4)  # friction_dry bounds
+    dry = [json.loads(c) for c in fe.calls if '"dry"' in c]
+    assert sorted({p["friction_coefficient"] for p in dry}) == pytest.approx(nodes)
+
+
+def test_at_grid_nodes_the_fe_record_is_returned_and_strength_zero_is_the_base():
+    em = emulator()
+    table = rows()
+    wet_nodes = np.linspace(0.05, 1.0, 4)
+    for mu in wet_nodes:
+        p = em.predict(table, {"friction_wet": mu}, {})
+        rec = fake_record(fe_point(table.iloc[1], float(mu)))
+        assert p["instability_index"].iloc[1] == rec["instability_index"]
+        assert p["mode_frequencies_hz"].iloc[1] == tuple(rec["mode_frequencies_hz"])
+        assert p["unstable_frequencies_hz"].iloc[1] == tuple(rec["unstable_frequencies_hz"])
+        s = em.strength_nodes("stiff")[1]
+        p = em.predict(table, {"friction_wet": mu}, {"stiff": s})
+        rec = fake_record(fe_point(table.iloc[1], float(mu), {"stiff": s}))
+        assert p["instability_index"].iloc[1] == rec["instability_index"]
+    # strength 0 is the base model, on and off the friction nodes
+    for mu in (0.05, 0.33, 0.71):
+        a = em.predict(table, {"friction_wet": mu}, {})
+        b = em.predict(table, {"friction_wet": mu}, {"stiff": 0.0, "film": 0.0})
+        pd.testing.assert_frame_equal(a, b)
+
+
+def test_off_grid_interpolation_is_close_to_the_evaluator():
+    em = emulator(n_friction=5, n_strength=4)
+    table = rows()
+    worst_hz, worst_rate = 0.0, 0.0
+    for mu in (0.17, 0.52, 0.88):
+        for s in (0.0, 0.21, 0.63):
+            p = em.predict(table, {"friction_wet": mu, "friction_dry": 0.9}, {"stiff": s})
+            f, r = fake_modes(fe_point(table.iloc[1], mu, {"stiff": s}))
+            got = p["mode_frequencies_hz"].iloc[1]
+            worst_hz = max(worst_hz, max(abs(a - b) for a, b in zip(got, sorted(f),
+                                                                   strict=True)))
+            worst_rate = max(worst_rate, abs(p["instability_index"].iloc[1] - max(r)))
+    assert worst_hz < 0.02 and worst_rate < 0.05
+
+
+def test_two_effects_are_the_base_plus_the_one_effect_changes():
+    em = emulator()
+    table = rows()
+    mu, film, stiff = 0.6, 0.4, 0.5
+    both = em.predict(table, {"friction_wet": mu}, {"film": film, "stiff": stiff})
+    one = em.predict(table, {"friction_wet": mu}, {"film": film})
+    two = em.predict(table, {"friction_wet": mu}, {"stiff": stiff})
+    base = em.predict(table, {"friction_wet": mu}, {})
+    for k in range(3):
+        want = (np.array(one["mode_frequencies_hz"].iloc[k])
+                + np.array(two["mode_frequencies_hz"].iloc[k])
+                - np.array(base["mode_frequencies_hz"].iloc[k]))
+        assert np.allclose(sorted(want), both["mode_frequencies_hz"].iloc[k])
+    # the fake's film and stiffness interact (the third mode's real part has m * stiff):
+    # the additive combination is an approximation, close here
+    f, r = fake_modes(fe_point(table.iloc[1], mu, {"film": film, "stiff": stiff}))
+    assert both["instability_index"].iloc[1] == pytest.approx(max(r), abs=0.3)
+
+
+def test_records_are_cached_on_disk_and_a_new_emulator_resumes(tmp_path):
+    fe = FakeFE()
+    em = emulator(fe, cache_dir=tmp_path)
+    table = rows()
+    first = em.predict(table, {"friction_wet": 0.4}, {"stiff": 0.3})
+    n = len(fe.calls)
+    files = sorted(tmp_path.glob("*.json"))
+    assert len(files) == n
+    # an interrupted build: two records lost, one file half-written
+    files[0].unlink()
+    files[1].unlink()
+    files[2].write_text("{ truncated")
+    fe2 = FakeFE()
+    em2 = emulator(fe2, cache_dir=tmp_path)
+    again = em2.predict(table, {"friction_wet": 0.4}, {"stiff": 0.3})
+    assert len(fe2.calls) == 3 and em2.stats()["n_cache_hits"] == n - 3
+    pd.testing.assert_frame_equal(first, again)
+    # another grid or other fixed inputs are other keys
+    fe3 = FakeFE()
+    emulator(fe3, cache_dir=tmp_path, fixed={"fidelity": "fine"}).predict(table, {}, {})
+    assert len(fe3.calls) == 12
+
+
+def test_known_friction_is_one_node_and_modal_rows_use_the_component_modes():
+    fe = FakeFE()
+    em = emulator(fe)
+    table = pd.DataFrame({"glass": ["wet", None], "speed_rad_s": [1.8, np.nan],
+                          "arm_force_n": [10.0, np.nan], "friction_coefficient": [0.7, np.nan],
+                          "kind": ["chatter_peak", "modal_test"],
+                          "component": [None, "rubber_blade"], "mode": [np.nan, 2]})
+    p = em.predict(table, {"friction_wet": 0.2}, {"stiff": 0.4})
+    assert {json.loads(c)["friction_coefficient"] for c in fe.calls} == {0.7}
+    assert p["frequency_hz"].iloc[1] == 150.0
+    f, r = fake_modes(fe_point({"arm_force_n": 10.0, "speed_rad_s": 1.8, "glass": "wet"},
+                               0.7, {"stiff": 0.4}))
+    assert p["instability_index"].iloc[0] == pytest.approx(max(r), abs=0.05)
+
+
+def test_modes_are_tracked_when_they_cross_and_when_one_disappears():
+    def evaluate(p):
+        mu = p["friction_coefficient"]
+        f = [20.0 + 10.0 * mu, 25.0]  # the first mode crosses the second at mu = 0.5
+        r = [-1.0 + 2.0 * mu, -3.0]
+        if mu > 0.9:  # a mode leaves the band
+            f, r = f[:1], r[:1]
+        return {"instability_index": max(r), "mode_frequencies_hz": sorted(f),
+                "mode_real_parts": [x for _, x in sorted(zip(f, r, strict=True))],
+                "unstable_frequencies_hz": [], "dominant_frequency_hz": None,
+                "least_stable_frequency_hz": None}
+
+    em = FEEmulator(evaluate, calibration_parameters={"friction_dry": (0.0, 1.0, 0.5)},
+                    n_friction=6)
+    table = pd.DataFrame({"glass": ["dry"], "speed_rad_s": [1.8], "arm_force_n": [10.0],
+                          "friction_coefficient": [np.nan], "kind": ["operating"]})
+    p = em.predict(table, {"friction_dry": 0.7}, {})
+    assert p["instability_index"].iloc[0] == pytest.approx(-1.0 + 1.4)
+    assert p["dominant_frequency_hz"].iloc[0] == pytest.approx(27.0)
+    # between the last two nodes the 25 Hz mode is missing at one end: absent inside
+    p = em.predict(table, {"friction_dry": 0.95}, {})
+    assert p["mode_frequencies_hz"].iloc[0] == (pytest.approx(29.5),)
+
+
+def test_emulator_reconciles_data_from_the_direct_evaluator_and_names_the_effect():
+    fe = FakeFE()
+    direct = EvaluatorModel(fe, effects=EFFECTS, component_modes=component_modes)
+    conditions = pd.DataFrame(
+        [{"design": "baseline", "glass": g, "speed_rad_s": v, "arm_force_n": f,
+          "kind": "operating"} for g in ("dry", "wet") for v in (1.0, 2.8) for f in (7.0, 12.0)]
+        + [{"design": "baseline", "kind": "modal_test", "component": "rubber_blade", "mode": 1}])
+    data = synthesize(direct, conditions, {"stiff": 0.6},
+                      params={"friction_dry": 1.1, "friction_wet": 0.7}, noise_hz=0.1, seed=1)
+    em = emulator(n_friction=5, n_strength=4)
+    result = reconcile(data, em, options=ReconcileOptions(seed=0))
+    assert result["verdict"] == "named" and result["effect"] == "stiff"
+    assert result["timings_s"]["n_fe_runs"] == em.stats()["n_fe_runs"] > 0
+    assert result["gap_after"]["rmse_hz"] < result["gap_before"]["rmse_hz"]
+
+
+@pytest.mark.parametrize("kw", [{"n_friction": 1}, {"n_friction": 10}, {"n_strength": 1},
+                                {"n_strength": 2.5}])
+def test_grid_sizes_out_of_range_are_refused(kw):
+    with pytest.raises(InvalidParameter, match="expected an integer"):
+        emulator(**kw)
+
+
+def test_a_failing_evaluation_names_the_point():
+    from chatter import StudyError
+
+    def evaluate(p):
+        raise ValueError("singular pencil")
+
+    em = FEEmulator(evaluate)
+    with pytest.raises(StudyError, match="singular pencil"):
+        em.predict(rows(), {}, {})
+
+
+@pytest.mark.slow
+def test_fe_emulator_against_direct_fe_off_grid(tmp_path):
+    """Real FE (coarse, 12 runs, a few minutes): the emulator at a grid node is the FE record;
+    at an off-grid friction and strength it is compared with direct FE in the chatter band
+    (the errors are printed; docs/reconcile.md quotes them)."""
+    from fem import evaluate
+    from studies.reconcile.emulator import FE_CHATTER_BAND_HZ, FE_FIXED, band_summary
+    from studies.reconcile.fe_model import fem_effect_specs
+
+    specs = fem_effect_specs()
+    em = FEEmulator(evaluate, effects={"stribeck": specs["stribeck"]}, fixed=FE_FIXED,
+                    n_friction=3, n_strength=3, cache_dir=tmp_path, evaluator_id="fem.evaluate",
+                    band_hz=FE_CHATTER_BAND_HZ)
+    cond = {"glass": "wet", "speed_rad_s": 1.8, "arm_force_n": 10.0, "neck_width_mm": 1.0,
+            "neck_height_mm": 1.0, "shoulder_edge_mm": 0.0}
+    table = pd.DataFrame([{**cond, "friction_coefficient": np.nan, "kind": "operating"}])
+    node = em.predict(table, {"friction_wet": 0.525}, {})  # the middle node: the FE record
+    rec = evaluate({**FE_FIXED, **cond, "friction_coefficient": 0.525})
+    want = band_summary(rec["mode_frequencies_hz"], rec["mode_real_parts"], FE_CHATTER_BAND_HZ)
+    assert node["instability_index"].iloc[0] == want[1]
+    assert node["mode_frequencies_hz"].iloc[0] == want[3]
+    for mu, s in ((0.4, 0.4), (0.7, 0.4)):
+        got = em.predict(table, {"friction_wet": mu}, {"stribeck": s})
+        rec = evaluate({**FE_FIXED, **cond, "friction_coefficient": mu,
+                        "effects": {"stribeck": s}})
+        _, index, _, f_true, _ = band_summary(rec["mode_frequencies_hz"],
+                                              rec["mode_real_parts"], FE_CHATTER_BAND_HZ)
+        f_em = np.array(got["mode_frequencies_hz"].iloc[0])
+        errs = [float(np.min(np.abs(f_em - f))) for f in f_true]
+        err_rate = abs(got["instability_index"].iloc[0] - index)
+        print(f"emulator vs FE at mu={mu}, stribeck={s}: |df| per mode "
+              f"{[round(e, 3) for e in errs]} Hz at {[round(f, 1) for f in f_true]} Hz, "
+              f"|d instability| {err_rate:.3f} 1/s (FE {index:.2f})")
+        assert max(errs) < 3.0 and err_rate < 5.0
