@@ -349,9 +349,18 @@ def analyze(parameters: Mapping[str, Any] | None = None, **kwargs: Any) -> dict[
     projected root is iterated on its own frequency and the unstable ones are confirmed by
     full solves at their own frequency (``verification``, if asked, compares the projection
     with the full solve at the reference operators).
+
+    ``confirm`` (replace every projected unstable root by the nearest root of a full
+    unsymmetric shift-invert solve): default off for the base model since 13 Dec, on for
+    frequency-dependent operators (``viscoelastic``), whose projection has not been checked
+    across designs. Why off: with the contact-row basis the projected roots are the full
+    ones to 1e-5 (model card, section 6), and over the 100 points of the five-parameter study
+    the projected and confirmed unstable counts agreed at every point (the index to 0.24 % at
+    most, median 1e-7) while the confirmation took 40-90 % of an evaluation. ``verify``
+    still reports the comparison with the full solve.
     """
     params = {**(parameters or {}), **kwargs}
-    confirm = bool(params.pop("confirm", True))
+    confirm = params.pop("confirm", None)
     reuse = bool(params.pop("reuse_preload", False))
     design, op, fidelity, verify = split_parameters(params)
     effects = resolve_effects(params)
@@ -372,6 +381,7 @@ def analyze(parameters: Mapping[str, Any] | None = None, **kwargs: Any) -> dict[
         cm, _ = complex_modes_frequency_dependent(A, fd, basis, cm)
     t["cea_s"] = time.perf_counter() - t0
     projected = cm
+    confirm = fd is not None if confirm is None else bool(confirm)
     if confirm:
         t0 = time.perf_counter()
         if fd is not None:

@@ -171,13 +171,28 @@ def test_no_instability_without_friction_and_negative_damping_from_the_slope():
     assert step2 == pytest.approx(step1, rel=0.05)
 
 
+def test_confirmation_is_off_by_default_and_would_not_change_the_roots():
+    """``confirm`` defaults to off for the base model (the projection with the contact rows
+    is the full solve to 1e-5, model card section 6); turning it on changes no count and
+    moves the unstable roots by less than 1e-4 relative (coarse baseline)."""
+    plain = analyze(fidelity="coarse")
+    confirmed = analyze(fidelity="coarse", confirm=True)
+    assert "confirm_s" not in plain["timings_s"] and "confirm_s" in confirmed["timings_s"]
+    a = [m for m in plain["modes"] if m["unstable"]]
+    b = [m for m in confirmed["modes"] if m["unstable"]]
+    assert len(a) == len(b) == plain["projected_unstable_count"] > 0
+    for x, y in zip(a, b, strict=True):
+        assert x["frequency_hz"] == pytest.approx(y["frequency_hz"], rel=1e-4)
+        assert x["real_part"] == pytest.approx(y["real_part"], rel=1e-3, abs=1e-3)
+
+
 def test_projection_against_full_unsymmetric_solve():
     """With the contact vectors in the basis (``fem.pipeline.projection_basis``) every
     projected unstable root is within 0.5 % in frequency and 5 % in real part of the full
     solve and unstable there too (measured at coarse: 6e-7 / 2e-5; the old basis without
     them had spurious roots above 100 Hz), and every reported unstable root is a full-solve
     root."""
-    res = analyze(fidelity="coarse", verify=True)
+    res = analyze(fidelity="coarse", verify=True, confirm=True)
     ver = res["verification"]
     assert ver
     for v in ver:
