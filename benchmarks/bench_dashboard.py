@@ -3,8 +3,8 @@
 The study is synthetic: a made-up stability margin over the five wiper parameters (neck width
 and height, shoulder edge, friction, arm force) with a failing corner, run through the real
 sweep runner (serial), and the platform's GP surrogate fitted and validated on it, so the page
-holds every part whose size grows with the number of points (the pairwise maps, the coverage
-matrix, the timings, the surrogate's leave-one-out plot and its slices with the training
+holds every part whose size grows with the number of points (the pairwise map of every design
+point, the timings, the surrogate's leave-one-out plot and its slices with the training
 points). The page is ``dashboards.build_study_page``; each run opens it in a fresh headless
 Chromium (``dashboards._browser.open_page``) and takes the browser's own time from navigation
 start until every plotly figure has drawn, and the CPU its processes used meanwhile (on a
@@ -80,7 +80,7 @@ def measure(n: int = 500, repeats: int = 5, workdir: str | os.PathLike | None = 
                                                                                y=[0, 1])))
         floor_path = floor.write(tmp / "floor.html")
         n_figures = len(dashboards.study_page(study).figures)
-        runs, cpu, floor_runs, errors = [], [], [], []
+        runs, cpu, floor_runs, floor_cpu, errors = [], [], [], [], []
         for _ in range(repeats):
             rep = open_page(page)
             if rep.drawn != {p["id"] for p in rep.plots} or len(rep.plots) != n_figures:
@@ -88,13 +88,17 @@ def measure(n: int = 500, repeats: int = 5, workdir: str | os.PathLike | None = 
             errors += rep.errors
             runs.append(rep.open_s)
             cpu.append(rep.cpu_s)
-            floor_runs.append(open_page(floor_path).open_s)
+            rep = open_page(floor_path)
+            floor_runs.append(rep.open_s)
+            floor_cpu.append(rep.cpu_s)
         return {
             "n_points": n, "n_figures": n_figures,
             "size_mb": page.stat().st_size / 1e6,
             "open_s_median": statistics.median(runs), "open_s_runs": runs,
             "browser_cpu_s_median": (statistics.median(cpu) if None not in cpu else None),
             "floor_open_s_median": statistics.median(floor_runs), "floor_open_s_runs": floor_runs,
+            "floor_browser_cpu_s_median": (statistics.median(floor_cpu) if None not in floor_cpu
+                                           else None),
             "floor_size_mb": floor_path.stat().st_size / 1e6,
             "errors": sorted(set(errors)),
             "load_average": os.getloadavg(),
@@ -129,7 +133,9 @@ def main() -> None:
         print(f"CPU used by the browser meanwhile: median {res['browser_cpu_s_median']:.2f} s "
               "(all its processes; waiting for a shared core is not in it)")
     print(f"floor (one tiny figure, {res['floor_size_mb']:.2f} MB): median "
-          f"{res['floor_open_s_median']:.2f} s {[round(x, 2) for x in res['floor_open_s_runs']]}")
+          f"{res['floor_open_s_median']:.2f} s {[round(x, 2) for x in res['floor_open_s_runs']]}"
+          + (f", browser CPU {res['floor_browser_cpu_s_median']:.2f} s"
+             if res["floor_browser_cpu_s_median"] is not None else ""))
     print(f"console/page errors: {res['errors'] or 'none'}; load average "
           f"{', '.join(f'{x:.1f}' for x in res['load_average'])}")
 

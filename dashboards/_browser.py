@@ -18,9 +18,10 @@ import os
 import shutil
 import tempfile
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 __all__ = ["CHROMIUM_ARGS", "BrowserReport", "chromium_path", "open_page"]
 
@@ -66,7 +67,8 @@ class BrowserReport:
     does not, and bounds what the open would take on an idle one.
     ``plots``: one dict per plotly div (``id``, ``drawn``, ``traces``, ``width``,
     ``height``). ``console``: ``(type, text)`` of every console message; ``page_errors``:
-    uncaught exceptions; ``blocked``: requests for anything but the page itself.
+    uncaught exceptions; ``blocked``: requests for anything but the page itself;
+    ``interaction``: what the ``interact`` callable of :func:`open_page` returned.
     """
 
     url: str
@@ -78,6 +80,7 @@ class BrowserReport:
     page_errors: list[str] = field(default_factory=list)
     blocked: list[str] = field(default_factory=list)
     screenshots: dict[str, Path] = field(default_factory=dict)
+    interaction: Any = None
 
     @property
     def errors(self) -> list[str]:
@@ -110,13 +113,17 @@ def open_page(
     viewport: tuple[int, int] = (1280, 900),
     timeout_s: float = 120.0,
     executable: str | None = None,
+    interact: Callable[[Any], Any] | None = None,
 ) -> BrowserReport:
     """Open the HTML file ``path`` in a fresh headless Chromium and report (see the module).
 
     ``screenshot``: a PNG of the whole page; ``sections``: section id -> PNG of that
-    ``<section>`` alone. Raises ``FileNotFoundError`` without Chromium, ``ImportError``
-    without Playwright, and Playwright's ``TimeoutError`` if the figures have not all drawn
-    within ``timeout_s``.
+    ``<section>`` alone. ``interact``: called with the Playwright page once every figure has
+    drawn, the timings are taken and the screenshots saved (click a button, read the result
+    back); what it returns is ``interaction``, and the console messages it causes are
+    collected too. Raises ``FileNotFoundError`` without Chromium, ``ImportError`` without
+    Playwright, and Playwright's ``TimeoutError`` if the figures have not all drawn within
+    ``timeout_s``.
     """
     exe = executable or chromium_path()
     if exe is None:
@@ -164,11 +171,12 @@ def open_page(
                 Path(out).parent.mkdir(parents=True, exist_ok=True)
                 page.locator(f"section#{key}").screenshot(path=str(out))
                 shots[key] = Path(out)
+            interaction = interact(page) if interact is not None else None
         finally:
             ctx.close()
     return BrowserReport(url=url, open_s=float(open_ms) / 1e3, wall_s=wall, cpu_s=cpu,
                          plots=plots, console=console, page_errors=errors, blocked=blocked,
-                         screenshots=shots)
+                         screenshots=shots, interaction=interaction)
 
 
 def _children_cpu_seconds() -> float | None:

@@ -156,7 +156,11 @@ class Page:
         return {b[1][0]: b[1][2] for s in self.sections for b in s.blocks if b[0] == "figure"}
 
     def render(self) -> str:
-        """The whole page as one HTML string, plotly.js inlined once."""
+        """The whole page as one HTML string, plotly.js inlined once.
+
+        Every figure's axes and colour bars that do not choose get plotly's
+        ``ticklabeloverflow="allow"`` (in place; see :func:`_allow_tick_label_overflow`).
+        """
         require_plotly()
         from plotly.offline import get_plotlyjs
 
@@ -208,6 +212,7 @@ def _render_section(s: Section) -> str:
             parts.append(_render_table(*payload))
         elif kind == "figure":
             key, title, fig = payload
+            _allow_tick_label_overflow(fig)
             div = fig.to_html(full_html=False, include_plotlyjs=False, include_mathjax=False,
                               config=_PLOTLY_CONFIG, div_id=f"plot-{key}")
             parts.append(
@@ -216,6 +221,30 @@ def _render_section(s: Section) -> str:
             )
     parts.append("</section>")
     return "\n".join(parts)
+
+
+def _allow_tick_label_overflow(fig: Any) -> None:
+    """Set ``ticklabeloverflow="allow"`` on every cartesian axis and colour bar (of a colour
+    axis or of a trace such as a contour) that does not choose.
+
+    plotly.js's default ("hide past div") re-checks the bounding box of every tick label of
+    an axis after placing each one, which was 5-6 % of the study page's drawing; the page's
+    margins keep the labels inside the div anyway. The figure is changed in place.
+    """
+    def allow(obj: Any) -> None:
+        if obj is not None and obj.ticklabeloverflow is None:
+            obj.ticklabeloverflow = "allow"
+
+    for each in ("for_each_xaxis", "for_each_yaxis"):
+        visit = getattr(fig, each, None)
+        if visit is not None:
+            visit(allow)
+    visit = getattr(fig, "for_each_coloraxis", None)
+    if visit is not None:
+        visit(lambda ax: allow(ax.colorbar) if ax.colorscale is not None else None)
+    for trace in getattr(fig, "data", ()):
+        if "colorbar" in trace:
+            allow(trace.colorbar)
 
 
 def _render_table(caption: str, cols: list[str], rows: Iterable[Mapping[str, Any]]) -> str:

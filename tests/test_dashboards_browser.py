@@ -82,7 +82,7 @@ def test_study_page_renders_in_chromium(full_study, tmp_path):
     page = dashboards.study_page(full_study)
     expected = set(page.figures)
     # every kind of part is on the page, the per-mode ones included
-    assert {"stability-index", "coverage-matrix", "surrogate-slices", "cea-map",
+    assert {"stability-pairs", "stability-modes", "surrogate-slices", "cea-map",
             "cea-loci-baseline", "cea-loci-best", "cea-shapes-baseline", "cea-shapes-best",
             "sensitivity-sobol-instability-index-bars", "proposals-history",
             "reconcile-residuals"} <= expected
@@ -90,8 +90,9 @@ def test_study_page_renders_in_chromium(full_study, tmp_path):
     check_html(out)
     assert out.stat().st_size < 10e6
     shot = tmp_path / "study.png"
-    report = open_page(out, screenshot=shot, sections={"cea-shapes": tmp_path / "shapes.png"})
-    assert report.errors == []
+    report = open_page(out, screenshot=shot, sections={"cea-shapes": tmp_path / "shapes.png"},
+                       interact=_switch_colours)
+    assert report.errors == []  # the clicks included
     assert {p["id"] for p in report.plots} == {f"plot-{k}" for k in expected}
     assert report.drawn == {f"plot-{k}" for k in expected}
     for p in report.plots:  # drawn with its traces, at a visible size
@@ -100,7 +101,41 @@ def test_study_page_renders_in_chromium(full_study, tmp_path):
     width, height = _png_size(shot)
     assert width >= 1280 and height > 5000  # the whole page, not the first screen
     assert _png_size(tmp_path / "shapes.png")[1] > 300
+    # the pairwise map's buttons recolour every panel, and the colour bar goes with the scale
+    seen = report.interaction
+    n_points = len(page.figures["stability-pairs"].data[0].x)
+    assert seen["index"]["points"] == 3 * n_points and seen["index"]["colorbars"] == 1
+    assert seen["state"]["colorbars"] == 0
+    assert set(seen["state"]["fills"]) == {"rgb(43, 108, 176)", "rgb(197, 48, 48)",
+                                           "rgb(85, 85, 85)"}  # stable, unstable, failed
+    assert seen["frequency"]["colorbars"] == 1
+    assert "rgb(204, 204, 204)" in seen["frequency"]["fills"]  # the stable ones light grey
+    assert len(seen["index"]["fills"]) > 10  # a colour scale
+    assert seen["back"] == seen["index"]
     print(f"screenshot: {shot} ({width} x {height}), opened in {report.open_s:.2f} s")
+
+
+_PAIRS_STATE = """() => {
+  const d = document.getElementById('plot-stability-pairs');
+  const pts = Array.from(d.querySelectorAll('.scatterlayer .trace .points path.point'));
+  return {points: pts.length, fills: Array.from(new Set(pts.map(p => p.style.fill))).sort(),
+          colorbars: d.querySelectorAll('.colorbar').length};
+}"""
+
+
+def _switch_colours(page) -> dict:
+    """Click the pairwise map's buttons (index, frequency, state, back to the index); what
+    the panels show after each click."""
+    buttons = page.locator("#plot-stability-pairs .updatemenu-button")
+    seen = {"index": page.evaluate(_PAIRS_STATE)}
+    for label, at in (("frequency", 1), ("state", 2), ("back", 0)):
+        buttons.nth(at).click()
+        page.wait_for_function(  # plotly has taken the click, then let it finish drawing
+            "at => document.getElementById('plot-stability-pairs')"
+            "._fullLayout.updatemenus[0].active === at", arg=at)
+        page.wait_for_timeout(200)
+        seen[label] = page.evaluate(_PAIRS_STATE)
+    return seen
 
 
 def test_page_with_parts_missing_renders_and_says_so(study_dir, tmp_path):
@@ -114,7 +149,8 @@ def test_page_with_parts_missing_renders_and_says_so(study_dir, tmp_path):
         assert sentence in text
     report = open_page(out, screenshot=tmp_path / "bare.png")
     assert report.errors == []
-    assert report.drawn == {p["id"] for p in report.plots} and len(report.plots) == 7
+    # the pairwise map, the least stable modes, failures and the two timing figures
+    assert report.drawn == {p["id"] for p in report.plots} and len(report.plots) == 5
     absent = {"cea-map", "cea-loci", "cea-shapes", "surrogate", "sensitivity", "proposals",
               "reconcile"}
     assert absent <= {s.key for s in dashboards.study_page(study_dir).sections if s.absent}

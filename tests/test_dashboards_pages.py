@@ -133,10 +133,11 @@ def test_sweep_page_is_valid_self_contained_html(study_dir, tmp_path):
     out = dashboards.build_sweep_page(study_dir, tmp_path / "sweep.html")
     text, checker = check_html(out)
     assert figure_ids(checker) == {
-        "stability-index", "stability-frequency", "stability-modes", "coverage-matrix",
-        "failures-errors", "timings-histogram", "timings-progress"}
+        "stability-pairs", "stability-modes", "failures-errors", "timings-histogram",
+        "timings-progress"}
     for title in ("Sweep: toy-wiper", "Stability maps", "Design coverage", "Failures",
-                  "Timings", "instability_index over pairs of parameters"):
+                  "Timings", "designs over pairs of parameters",
+                  "The design&#x27;s coverage is the pairwise map"):
         assert title in text
     assert 4e6 < out.stat().st_size < 10e6
     assert not list(tmp_path.glob(".*.tmp"))
@@ -153,30 +154,58 @@ def test_sweep_page_data_match_the_study(study_dir):
     idx = ok["instability_index"].to_numpy(float)
     unstable = idx > 0
     assert 0 < unstable.sum() < len(idx)
-    # first subplot pair: neck_width_mm (x) vs neck_height_mm (y); trace 0 stable, 1 unstable
-    stable_tr, unstable_tr = figs["stability-index"].data[:2]
-    assert unstable_tr.name == "unstable" and unstable_tr.marker.symbol == "diamond"
-    np.testing.assert_allclose(np.asarray(unstable_tr.x), ok["neck_width_mm"][unstable])
-    np.testing.assert_allclose(np.asarray(unstable_tr.y), ok["neck_height_mm"][unstable])
-    np.testing.assert_allclose(np.asarray(unstable_tr.marker.color), idx[unstable])
-    np.testing.assert_allclose(np.asarray(stable_tr.marker.color), idx[~unstable])
-    # 3 numeric parameters -> 3 pairs x 2 traces, then the two legend entries
-    assert len(figs["stability-index"].data) == 6 + 2
-    assert [t.name for t in figs["stability-index"].data[-2:]] == ["stable", "unstable"]
-    assert not any(t.showlegend is not False for t in figs["stability-index"].data[:6])
-    lim = figs["stability-index"].layout.coloraxis
+    # one figure of every design point over the pairs, one trace per panel: 3 parameters ->
+    # 3 panels (lower triangle of a 2 x 2 matrix), then the key of the symbols
+    pairs = figs["stability-pairs"]
+    assert len(pairs.data) == 3 + 3
+    assert [t.name for t in pairs.data[3:]] == ["stable", "unstable", "failed"]
+    assert not any(t.showlegend is not False for t in pairs.data[:3])
+    design = doe.open_study(study_dir).design()
+    res = results.set_index("point_id").reindex(design["point_id"])
+    state = np.where(res["status"] != "ok", "failed",
+                     np.where(res["instability_index"] > 0, "unstable", "stable"))
+    first = pairs.data[0]  # neck_width_mm (x) vs neck_height_mm (y), every point once
+    np.testing.assert_allclose(np.asarray(first.x), design["neck_width_mm"])
+    np.testing.assert_allclose(np.asarray(first.y), design["neck_height_mm"])
+    # a matrix: panels of one column share x (neck_width_mm), of one row share y
+    assert [(t.xaxis, t.yaxis) for t in pairs.data[:3]] == [("x", "y"), ("x2", "y2"),
+                                                          ("x3", "y3")]
+    assert pairs.layout.xaxis.matches == "x2" and pairs.layout.yaxis3.matches == "y2"
+    assert list(first.marker.symbol) == [{"stable": "circle", "unstable": "diamond",
+                                          "failed": "x"}[s] for s in state]
+    colour = np.asarray(first.marker.color, dtype=object)
+    ok_pts = state != "failed"
+    np.testing.assert_allclose(colour[ok_pts].astype(float),
+                               res["instability_index"][ok_pts], rtol=1e-3)  # 4 digits
+    assert set(colour[~ok_pts]) == {"#555555"}  # failed: no index, the state's grey
+    assert first.marker.coloraxis == "coloraxis"
+    assert f"point {design['point_id'].iloc[0]} · " in first.text[0]
+    lim = pairs.layout.coloraxis
     assert lim.cmin == -lim.cmax == -np.max(np.abs(idx))  # symmetric: white at 0
-    freq = ok["dominant_frequency_hz"].to_numpy(float)
-    np.testing.assert_allclose(np.asarray(figs["stability-frequency"].data[1].marker.color),
-                               freq[unstable])
+    # the buttons switch every panel's colours: index, frequency, state, trust
+    menu = pairs.layout.updatemenus[0]
+    assert [b.label for b in menu.buttons] == ["instability_index", "dominant frequency",
+                                               "state", "trust"]
+    by = {b.label: b.args for b in menu.buttons}
+    assert all(list(a[2]) == [0, 1, 2] for a in by.values())
+    freq = res["dominant_frequency_hz"].to_numpy(float)
+    f_col = np.asarray(by["dominant frequency"][0]["marker.color"][0], dtype=object)
+    np.testing.assert_allclose(f_col[state == "unstable"].astype(float),
+                               freq[state == "unstable"], rtol=1e-3)
+    assert set(f_col[state == "stable"]) == {"#cccccc"}
+    assert by["state"][0]["marker.coloraxis"] == [None] and by["state"][1] == {}
+    assert list(by["state"][0]["marker.color"][0]) == [
+        {"stable": "#2b6cb0", "unstable": "#c53030", "failed": "#555555"}[s] for s in state]
+    assert by["instability_index"][1]["coloraxis.cmax"] == lim.cmax
+    assert set(by["trust"][0]["marker.color"][0]) == {"#2f855a", "#555555"}  # all converged
     # least stable mode per design: real part on the symmetric log axis, true value hovered
     modes = {t.name: t for t in figs["stability-modes"].data}
     np.testing.assert_allclose(_unsymlog(modes["unstable"].x), idx[unstable], rtol=1e-12)
     np.testing.assert_allclose(np.asarray(modes["unstable"].customdata)[:, 1], idx[unstable])
-    # coverage: every design point once, failed ones as failed
-    spl = {t.name: len(t.dimensions[0].values) for t in figs["coverage-matrix"].data}
-    assert spl == {"stable": int((~unstable).sum()), "unstable": int(unstable.sum()),
-                   "failed": len(failed)}
+    # coverage: counted by state (drawn in the pairwise map above)
+    assert (f"Points by state: failed {len(failed)}, stable {int((~unstable).sum())}, "
+            f"unstable {int(unstable.sum())}.") in [
+        b[1] for s in page.sections if s.key == "coverage" for b in s.blocks]
     bar = figs["failures-errors"].data[0]
     assert len(bar.y) == 1 and "toy solver: Newton did not converge" in bar.y[0]
     assert list(bar.x) == [len(failed)]
@@ -193,11 +222,48 @@ def test_sweep_page_of_study_without_results_says_so(study_dir, tmp_path):
         part.unlink()
     out = dashboards.build_sweep_page(copy, tmp_path / "empty.html")
     text, checker = check_html(out)
-    assert figure_ids(checker) == {"coverage-matrix"}
+    assert figure_ids(checker) == {"coverage-pairs"}
     assert "No point has finished successfully yet" in text and "No timings recorded yet" in text
     assert 'class="absent"' in text
-    pending = dashboards.sweep_page(copy).figures["coverage-matrix"].data
-    assert [t.name for t in pending] == ["pending"] and len(pending[0].dimensions[0].values) == 48
+    fig = dashboards.sweep_page(copy).figures["coverage-pairs"]
+    pending = fig.data
+    assert [t.name for t in pending[3:]] == ["pending"] and len(pending[0].x) == 48
+    assert not fig.layout.updatemenus  # one colouring (the state): no buttons
+
+
+def toy_lip(*, neck_width_mm: float, neck_height_mm: float, friction_coefficient: float,
+            glass: str = "dry") -> dict:
+    """The toy margin with a lip root: indices up to thousands of 1/s, as the FE gives."""
+    out = toy(neck_width_mm=neck_width_mm, neck_height_mm=neck_height_mm,
+              friction_coefficient=friction_coefficient)
+    out["instability_index"] *= 5000.0
+    return out
+
+
+def test_pairwise_map_colours_a_wide_index_on_a_symmetric_log_scale(tmp_path):
+    from dashboards._scales import symlog
+
+    space = toy_space()
+    path = tmp_path / "lip"
+    doe.run_sweep(space, doe.design_lhs(space, 16, seed=1), toy_lip, path, backend="serial",
+                  jobs=1, progress=False, evaluator="tests:toy_lip")
+    pairs = dashboards.sweep_page(path).figures["stability-pairs"]
+    res = doe.open_study(path).results().set_index("point_id").reindex(
+        doe.open_study(path).design()["point_id"])
+    y = res["instability_index"].to_numpy(float)
+    ok = np.isfinite(y)
+    assert np.abs(y[ok]).max() > 1000
+    colour = np.asarray(pairs.data[0].marker.color, dtype=object)
+    np.testing.assert_allclose(colour[ok].astype(float), symlog(y[ok]), rtol=1e-3)
+    bar = pairs.layout.coloraxis.colorbar
+    assert "symmetric log" in bar.title.text and "1000" in bar.ticktext
+    assert pairs.layout.coloraxis.cmax == pytest.approx(symlog(np.abs(y[ok]).max()))
+    # the hover text keeps the true value; the frequency button drops the log ticks
+    i = int(np.flatnonzero(ok)[0])
+    assert f"instability_index: {y[i]:.4g} 1/s" in pairs.data[0].text[i]
+    by = {b.label: b.args[1] for b in pairs.layout.updatemenus[0].buttons}
+    assert by["dominant frequency"]["coloraxis.colorbar.tickvals"] is None
+    assert list(by["instability_index"]["coloraxis.colorbar.ticktext"]) == list(bar.ticktext)
 
 
 def test_sweep_page_without_stability_output(tmp_path):
@@ -210,9 +276,11 @@ def test_sweep_page_without_stability_output(tmp_path):
     page = dashboards.sweep_page(path)
     out = page.write(tmp_path / "ishi.html")
     text, checker = check_html(out)
-    assert "stability-index" not in figure_ids(checker)
+    assert figure_ids(checker) == {"coverage-pairs", "timings-histogram", "timings-progress"}
     assert "no &#x27;instability_index&#x27; column" in text and "outputs: y" in text
-    assert [t.name for t in page.figures["coverage-matrix"].data] == ["done"]
+    fig = page.figures["coverage-pairs"]
+    assert [t.name for t in fig.data if t.showlegend is not False] == ["done"]
+    assert len(fig.data[0].x) == 16
 
 
 def test_not_a_study_raises_study_error(tmp_path):
@@ -502,7 +570,7 @@ def test_whole_study_page_with_fitted_surrogate(study_dir, tmp_path):
     out = dashboards.build_study_page(copy, tmp_path / "study.html")
     text, checker = check_html(out)
     ids = figure_ids(checker)
-    assert {"stability-index", "surrogate-loo", "surrogate-slices",
+    assert {"stability-pairs", "surrogate-loo", "surrogate-slices",
             "sensitivity-sobol-instability-index-bars"} <= ids
     assert "No design-proposal report" in text and "No reconciliation report" in text
     # the slice is the saved model's prediction on the grid
@@ -538,7 +606,8 @@ def test_page_of_500_points_in_five_parameters_weighs_under_10_mb(tmp_path):
     doe.run_sweep(space, design, toy5, path, backend="serial", jobs=1, progress=False,
                   evaluator="tests:toy5")
     page = dashboards.sweep_page(path)
-    assert len(page.figures["stability-index"].data) == 2 * 10 + 2  # all 10 pairs + legend
+    # all 10 pairs, one trace each, and the key of the states
+    assert len(page.figures["stability-pairs"].data) == 10 + 3
     out = page.write(tmp_path / "s500.html")
     size_mb = out.stat().st_size / 1e6
     assert size_mb < 10, f"{size_mb:.1f} MB"
