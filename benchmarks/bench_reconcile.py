@@ -18,6 +18,13 @@ Run as a script (not collected by pytest)::
    FE records of the data (every mode below 100 Hz, the instability index); and, when an
    effect is named, the additive two-effect approximation against direct FE at one point.
 
+Held-out groups: campaign / glass / speed (``_group_by_speed``), not the schema's default
+campaign / design / glass. With one design the default gives two groups, dry and wet, and a
+fold that holds out all wet runs has nothing left to fit ``friction_wet`` on: its held-out
+error then depends on where the refit happened to start (a run named the hidden effect, the
+next, with FE records 1e-5 apart, did not). Holding out one speed at a time keeps both
+friction coefficients informed by the other speeds.
+
 The conditions are the reference campaign's on purpose: the cold grid built here is what
 ``chatter reconcile ../shared/reference`` then reuses (``--cache``). Prints a JSON summary and
 writes it to ``--json PATH``. Numbers depend on the machine's load (reported).
@@ -139,6 +146,16 @@ def _emulator_error(emulator, records: _Records, direct, frame, params, effects)
             "per_condition": per}
 
 
+def _group_by_speed(data: pd.DataFrame) -> pd.DataFrame:
+    """Held-out group of every operating row: campaign / glass / speed (module docstring)."""
+    data = data.copy()
+    op = (data["kind"] != "modal_test").to_numpy()
+    data.loc[op, "group"] = (data.loc[op, "campaign"].astype(str) + "/"
+                             + data.loc[op, "glass"].astype(str) + "/"
+                             + data.loc[op, "speed_rad_s"].map("{:g}".format))
+    return data
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--effect", default="stribeck")
@@ -172,7 +189,8 @@ def main(argv=None) -> int:
     # the data: direct FE at the distinct operating points, in parallel, then drawn
     geometry = conditions.assign(neck_width_mm=1.0, neck_height_mm=1.0, shoulder_edge_mm=0.0)
     records.compute(_points(direct, geometry, truth, hidden))
-    data = synthesize(direct, conditions, hidden, params=truth, noise_hz=0.2, seed=args.seed)
+    data = _group_by_speed(synthesize(direct, conditions, hidden, params=truth, noise_hz=0.2,
+                                      seed=args.seed))
     t_data = records.fe_time_s
 
     emulator = fe_emulator(args.grid_friction, args.grid_strength, cache_dir=cache, map=mapper)
@@ -216,7 +234,8 @@ def main(argv=None) -> int:
         out["two_effect_check"] = check
     if args.null:
         records.compute(_points(direct, geometry, truth, {}))
-        null = synthesize(direct, conditions, {}, params=truth, noise_hz=0.2, seed=args.seed)
+        null = _group_by_speed(synthesize(direct, conditions, {}, params=truth, noise_hz=0.2,
+                                          seed=args.seed))
         start = time.perf_counter()
         rn = reconcile(null, emulator, options=ReconcileOptions(seed=0))
         out["null"] = {"verdict": rn["verdict"], "effect": rn["effect"],
