@@ -162,3 +162,13 @@ def test_the_search_keeps_to_the_trusted_region(sprag_study_dir):
 def test_min_trust_is_checked(sprag_study_dir):
     with pytest.raises(InvalidParameter, match="min_trust"):
         propose_study(sprag_study_dir, n_trials=1, min_trust=1.5, write=False)
+
+
+def test_no_feasible_trial_is_reported_not_raised(sprag_study_dir):
+    """A trust level no design reaches (the classifier's P stays below 0.999 everywhere):
+    optuna has no best trial; the round still selects, verifies and reports."""
+    report = propose_study(sprag_study_dir, n_trials=12, top_k=2, backend="serial", jobs=1,
+                           min_trust=0.999, study_name="strict", write=False)
+    assert report.search["n_trials_feasible"] == 0
+    assert report.search["best_trial"] is None
+    assert report.candidates and not report.proposals

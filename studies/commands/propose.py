@@ -58,10 +58,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="output constraint, e.g. contact_force_n=5:20 (repeatable)")
     parser.add_argument("--force", action="store_true",
                         help="use the surrogate even if it failed its validation gate")
-    parser.add_argument("--min-trust", type=float, default=0.9, metavar="P",
+    parser.add_argument("--min-trust", type=float, default=0.5, metavar="P",
                         help="keep the search where the predicted probability of a trusted "
                              "FE result is at least P at every operating point (0: off; "
-                             "default 0.9)")
+                             "default 0.5, the classifier's decision boundary)")
     parser.add_argument("--evaluator", default=None, metavar="fem|MODULE:FUNCTION",
                         help="verification evaluator (default: the study's, else fem)")
     parser.add_argument("--jobs", type=int, default=2, help="parallel verification workers")

@@ -213,7 +213,7 @@ def propose_designs(
         for rank, j in enumerate(ranked, start=1):
             group[j]["rank"] = rank
     preset_entries.sort(key=lambda e: e["rank"])
-    best = study.best_trial if len(trials) else None
+    best = _best_trial(study) if len(trials) else None
     return ProposalReport(
         comparison=compare_with_presets(proposals, preset_entries),
         proposals=proposals,
@@ -234,11 +234,22 @@ def propose_designs(
             "study_name": study_name,
             "n_trials_complete": int(len(trials)),
             "n_trials_stored": int(len(study.trials)),
+            "n_trials_feasible": int(trials["feasible"].astype(bool).sum())
+            if "feasible" in trials else int(len(trials)),
             "best_trial": None if best is None else int(best.number),
             "best_objective": None if best is None else float(best.value),
         },
         verification=raw,
     )
+
+
+def _best_trial(study: Any):
+    """optuna's best trial, or None when no completed trial is feasible (optuna raises then:
+    every trial broke a constraint, e.g. no design predicted inside the trusted region)."""
+    try:
+        return study.best_trial
+    except ValueError:
+        return None
 
 
 def _entry(

@@ -165,7 +165,7 @@ def propose_study(
     force: bool = False,
     model: Any = None,
     constraint_models: Mapping[str, Any] | None = None,
-    min_trust: float | None = 0.9,
+    min_trust: float | None = 0.5,
     evaluator: str | Callable[..., Any] | None = None,
     jobs: int = 2,
     backend: str = "loky",
