@@ -99,6 +99,23 @@ def test_output_constraint_marks_infeasible_designs():
         OutputConstraint("contact_force_n", force.predict)
 
 
+def test_select_diverse_takes_the_least_violating_infeasible_trials():
+    """When too few trials are feasible the rest come by their constraint violation, not by
+    their objective (the best objective is often deep in the infeasible region)."""
+    trials = pd.DataFrame({
+        "trial": range(4),
+        "neck_width_mm": [1.9, 1.2, 0.8, 1.5],
+        "neck_height_mm": [0.6, 1.0, 1.4, 0.8],
+        "shoulder_edge_mm": [0.1, 0.1, 0.1, 0.1],
+        "objective": [-1.0, 0.2, 0.4, 0.1],
+        "constraint_p_trusted": [0.45, 0.05, 0.2, -0.1],
+        "feasible": [False, False, False, True],
+    })
+    chosen = select_diverse(trials, BOUNDS, k=3, min_distance=0.1)
+    assert chosen["trial"].tolist() == [3, 1, 2]  # feasible, then violation 0.05, 0.2
+    assert "_violation" not in chosen.columns
+
+
 def test_select_diverse_keeps_distant_designs_feasible_first():
     trials = pd.DataFrame({
         "trial": range(5),

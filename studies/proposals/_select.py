@@ -40,7 +40,8 @@ def select_diverse(
     min_distance: float = 0.1,
     value: str = "objective",
 ) -> pd.DataFrame:
-    """The first ``k`` trials (feasible first, then by ``value`` ascending) pairwise apart.
+    """The first ``k`` trials (feasible first by ``value`` ascending, then infeasible ones by
+    their largest ``constraint_*`` violation) pairwise apart.
 
     Returns fewer than ``k`` rows when the trials do not hold ``k`` designs that far apart.
     """
@@ -52,9 +53,15 @@ def select_diverse(
         return trials.copy()
     names = list(bounds)
     feasible = trials["feasible"] if "feasible" in trials else pd.Series(True, index=trials.index)
-    order = trials.assign(_infeasible=~feasible.astype(bool)).sort_values(
-        ["_infeasible", value], kind="stable"
-    )
+    feasible = feasible.astype(bool)
+    # infeasible trials (only picked when too few are feasible) by their largest constraint
+    # violation first, as optuna ranks them: the nearest to feasible, not the best objective
+    # (which is often far outside, e.g. deep in the untrusted region)
+    cons = [c for c in trials.columns if c.startswith("constraint_")]
+    violation = (trials[cons].apply(pd.to_numeric, errors="coerce").max(axis=1).clip(lower=0)
+                 .fillna(np.inf) if cons else pd.Series(0.0, index=trials.index))
+    order = trials.assign(_infeasible=~feasible, _violation=violation.where(~feasible, 0.0))
+    order = order.sort_values(["_infeasible", "_violation", value], kind="stable")
     X = order[names].to_numpy(dtype=float)
     kept: list[int] = []
     for i in range(len(order)):
@@ -63,4 +70,4 @@ def select_diverse(
         kept.append(i)
         if len(kept) == k:
             break
-    return order.iloc[kept].drop(columns="_infeasible").reset_index(drop=True)
+    return order.iloc[kept].drop(columns=["_infeasible", "_violation"]).reset_index(drop=True)
