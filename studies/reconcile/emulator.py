@@ -54,6 +54,7 @@ import numpy as np
 import pandas as pd
 
 from chatter import InvalidParameter, StudyError
+from studies.reconcile.fe_model import condition_point
 from studies.reconcile.model import EffectSpec, check_effects, check_params
 
 logger = logging.getLogger(__name__)
@@ -360,18 +361,7 @@ class FEEmulator:
     def _condition_of(self, row: Mapping) -> tuple[str, _Condition]:
         glass = str(row.get("glass") or "dry")
         mu = row.get("friction_coefficient")
-        force = row.get("arm_force_n")
-        if force is None or not np.isfinite(force):
-            force = self.default_arm_force_n
-        point = {
-            "neck_width_mm": float(row.get("neck_width_mm", 1.0)),
-            "neck_height_mm": float(row.get("neck_height_mm", 1.0)),
-            "shoulder_edge_mm": float(row.get("shoulder_edge_mm", 0.0)),
-            "arm_force_n": float(force),
-            "speed_rad_s": float(row.get("speed_rad_s", 2.0)),
-            "glass": glass,
-            **self.fixed,
-        }
+        point = condition_point(row, self.default_arm_force_n, self.fixed)
         known = mu is not None and np.isfinite(mu)
         key = json.dumps({**point, "friction": float(mu) if known else f"friction_{glass}"},
                          sort_keys=True)

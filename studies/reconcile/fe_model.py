@@ -38,6 +38,26 @@ def fem_effect_specs() -> dict[str, EffectSpec]:
             for e in LIBRARY.values()}
 
 
+def condition_point(row: Mapping, default_arm_force_n: float,
+                    fixed: Mapping[str, object]) -> dict:
+    """The evaluator parameters of a measured row's operating condition, friction and
+    effects aside: geometry (baseline where not given), arm force (``default_arm_force_n``
+    where unknown), speed, glass, and the model's ``fixed`` settings. One place for the FE
+    model and its emulator, so both evaluate the same point for the same row."""
+    force = row.get("arm_force_n")
+    if force is None or not np.isfinite(force):
+        force = default_arm_force_n
+    return {
+        "neck_width_mm": float(row.get("neck_width_mm", 1.0)),
+        "neck_height_mm": float(row.get("neck_height_mm", 1.0)),
+        "shoulder_edge_mm": float(row.get("shoulder_edge_mm", 0.0)),
+        "arm_force_n": float(force),
+        "speed_rad_s": float(row.get("speed_rad_s", 2.0)),
+        "glass": str(row.get("glass") or "dry"),
+        **fixed,
+    }
+
+
 def _unstable_from_record(record: Record) -> tuple[float, ...]:
     if record.get("unstable_frequencies_hz") is not None:
         return tuple(float(f) for f in record["unstable_frequencies_hz"])
@@ -104,19 +124,8 @@ class EvaluatorModel:
         mu = row.get("friction_coefficient")
         if mu is None or not np.isfinite(mu):
             mu = params.get(f"friction_{glass}", params.get("friction_dry", 0.9))
-        force = row.get("arm_force_n")
-        if force is None or not np.isfinite(force):
-            force = self.default_arm_force_n
-        point = {
-            "neck_width_mm": float(row.get("neck_width_mm", 1.0)),
-            "neck_height_mm": float(row.get("neck_height_mm", 1.0)),
-            "shoulder_edge_mm": float(row.get("shoulder_edge_mm", 0.0)),
-            "friction_coefficient": float(mu),
-            "arm_force_n": float(force),
-            "speed_rad_s": float(row.get("speed_rad_s", 2.0)),
-            "glass": glass,
-            **self.fixed,
-        }
+        point = {**condition_point(row, self.default_arm_force_n, self.fixed),
+                 "friction_coefficient": float(mu)}
         if strengths:
             point["effects"] = dict(sorted(strengths.items()))
         return point
