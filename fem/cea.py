@@ -272,7 +272,7 @@ class ComplexModes:
 
     def band(self, lo_hz: float, hi_hz: float) -> ComplexModes:
         """The modes with ``lo_hz <= frequency_hz <= hi_hz``."""
-        lo_hz, hi_hz = _check_band((lo_hz, hi_hz))
+        lo_hz, hi_hz = check_band((lo_hz, hi_hz))
         f = self.frequency_hz
         keep = (f >= lo_hz) & (f <= hi_hz)
         return ComplexModes(
@@ -285,7 +285,8 @@ class ComplexModes:
 
 
 # --------------------------------------------------------------------------- helpers
-def _check_band(band_hz) -> tuple[float, float]:
+def check_band(band_hz) -> tuple[float, float]:
+    """``(low, high)`` in Hz, finite, ``0 <= low < high``; a one-line error otherwise."""
     try:
         lo, hi = (float(b) for b in band_hz)
     except (TypeError, ValueError) as exc:
@@ -394,7 +395,7 @@ def complex_modes_projected(
     InvalidParameter
         Inconsistent sizes, complex input, or a rank-deficient basis (ill-conditioned ``Mr``).
     """
-    lo, hi = _check_band(band_hz)
+    lo, hi = check_band(band_hz)
     phi = _basis_array(basis)
     ndof, m = phi.shape
     M = _as_matrix("M", M, ndof)
@@ -926,7 +927,7 @@ def check_projection_convergence(
     InvalidParameter
         Both or badly ordered levels, a level below the band, or a level with no mode.
     """
-    lo, hi = _check_band(band_hz)
+    lo, hi = check_band(band_hz)
     if cutoffs_hz is not None and n_modes_levels is not None:
         raise InvalidParameter(
             "cutoffs_hz / n_modes_levels: give at most one, got both "

@@ -81,14 +81,11 @@ _SAME_RTOL = 1e-9
 
 
 def check_band(band_hz) -> tuple[float, float]:
-    """``(low, high)`` in Hz, ``0 <= low < high``."""
-    try:
-        lo, hi = (float(b) for b in band_hz)
-    except (TypeError, ValueError) as exc:
-        raise InvalidParameter(f"band_hz: expected (low, high) in Hz, got {band_hz!r}") from exc
-    if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo < hi):
-        raise InvalidParameter(f"band_hz: expected 0 <= low < high, got {band_hz!r}")
-    return (lo, hi)
+    """``(low, high)`` in Hz, ``0 <= low < high`` (``fem.cea.check_band``, imported only
+    when used, so that the toy model's reconciliation does not load the FE package)."""
+    from fem.cea import check_band as fem_check_band
+
+    return fem_check_band(band_hz)
 
 
 def _check_grid(name: str, value: int) -> int:
