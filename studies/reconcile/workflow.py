@@ -302,6 +302,41 @@ def _folds(data: pd.DataFrame, n_folds: int) -> list[tuple[np.ndarray, np.ndarra
     return out
 
 
+def uninformed_in_folds(model: CachedModel, data: pd.DataFrame, folds,
+                        values: Mapping[str, float]) -> list[dict]:
+    """The calibration parameters each held-out fold's training rows cannot inform.
+
+    Why: a fold's refit sets its parameters from its training rows only; a parameter that
+    moves none of their likelihood terms (e.g. ``friction_wet`` when the fold holds out every
+    wet run) stays where the refit starts, and that fold's held-out error measures the start,
+    not the model (docs/reconcile.md, "Not done"). Test: move each parameter from ``values``
+    to its farther bound and see whether any training term (paired frequency, its
+    standardised residual, the stability deviance) changes. Returns one entry per fold with
+    such parameters: ``fold``, ``heldout_groups``, ``uninformed``; empty when every fold
+    informs every parameter.
+    """
+    out = []
+    spec = model.calibration_parameters
+    for i, (train, test) in enumerate(folds):
+        problem = _Problem(model, data.iloc[train], ())
+        x0 = problem.to_x(values)
+        t0 = problem.terms_at(x0)
+        blind = []
+        for j, name in enumerate(problem.param_names):
+            lo, hi = spec[name][0], spec[name][1]
+            x = x0.copy()
+            x[j] = lo if abs(x0[j] - lo) > abs(x0[j] - hi) else hi
+            t = problem.terms_at(x)
+            if all(np.array_equal(a, b, equal_nan=True) for a, b in (
+                    (t0.paired_hz, t.paired_hz), (t0.freq_std, t.freq_std),
+                    (t0.stab_dev, t.stab_dev))):
+                blind.append(name)
+        if blind:
+            out.append({"fold": i, "uninformed": blind, "heldout_groups": sorted(
+                set(data.iloc[test]["group"].astype(str)))})
+    return out
+
+
 def _heldout(model: CachedModel, data: pd.DataFrame, effects: Sequence[str],
              start: Mapping[str, float], folds,
              fallback: Mapping[str, float] | None = None) -> dict[str, float]:
@@ -525,6 +560,7 @@ def reconcile(
         )
     folds = _folds(data, options.n_folds)
     base = calibrate(cached, data, (), options)
+    fold_checks = uninformed_in_folds(cached, data, folds, base.values)
     base_terms = _Problem(cached, data, ()).terms_at(_Problem(cached, data, ()).to_x(base.values))
     base_heldout = _heldout(cached, data, (), base.values, folds)
     gap_before = _gap(base_terms, data, base_heldout)
@@ -657,6 +693,7 @@ def reconcile(
         "model": getattr(cached, "name", "model"),
         "n_observations": int(len(data)),
         "ignored_rows": ignored,
+        "heldout_folds_uninformed": fold_checks,
         "timings_s": _timings(cached, total, stats_model),
         "options": {k: getattr(options, k) for k in options.__dataclass_fields__},
     }
