@@ -55,7 +55,12 @@ import pandas as pd
 
 from chatter import InvalidParameter, StudyError
 from studies.reconcile.fe_model import condition_point
-from studies.reconcile.model import EffectSpec, check_effects, check_params
+from studies.reconcile.model import (
+    EffectSpec,
+    check_effects,
+    check_params,
+    empty_prediction,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -550,14 +555,7 @@ class FEEmulator:
                    if c.tracks is None or any(e not in c.built for e in strengths)]
         if missing:
             self._build(missing, sorted(strengths))
-        out = {
-            "dominant_frequency_hz": np.full(n, np.nan),
-            "instability_index": np.full(n, np.nan),
-            "unstable_frequencies_hz": [()] * n,
-            "mode_frequencies_hz": [()] * n,
-            "least_stable_frequency_hz": np.full(n, np.nan),
-            "frequency_hz": np.full(n, np.nan),
-        }
+        out = empty_prediction(n)
         memo: dict[str, tuple] = {}
         for i, key in enumerate(keys):
             if key is None:

@@ -23,7 +23,13 @@ import numpy as np
 import pandas as pd
 
 from chatter import InvalidParameter
-from studies.reconcile.model import EffectSpec, ForwardModel, check_effects, check_params
+from studies.reconcile.model import (
+    EffectSpec,
+    ForwardModel,
+    check_effects,
+    check_params,
+    empty_prediction,
+)
 
 __all__ = ["MODEL_NAMES", "EvaluatorModel", "fem_effect_specs", "resolve_model"]
 
@@ -155,14 +161,7 @@ class EvaluatorModel:
                 points.append(point)
             keys.append(index[key])
         results = list(self.map(self.evaluate, points))
-        out = {
-            "dominant_frequency_hz": np.full(n, np.nan),
-            "instability_index": np.full(n, np.nan),
-            "unstable_frequencies_hz": [()] * n,
-            "mode_frequencies_hz": [()] * n,
-            "least_stable_frequency_hz": np.full(n, np.nan),
-            "frequency_hz": np.full(n, np.nan),
-        }
+        out = empty_prediction(n)
         for i, k in enumerate(keys):
             if k is None:
                 if self.component_modes is not None:

@@ -51,8 +51,9 @@ import time
 from collections import OrderedDict
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
+import numpy as np
 import pandas as pd
 
 from chatter import InvalidParameter
@@ -66,10 +67,24 @@ __all__ = [
     "ForwardModel",
     "check_effects",
     "check_params",
+    "empty_prediction",
 ]
 
 #: Columns every prediction must contain.
 PREDICTION_COLUMNS = ("dominant_frequency_hz", "instability_index", "frequency_hz")
+
+
+def empty_prediction(n: int) -> dict[str, Any]:
+    """The prediction columns of ``n`` rows, not yet filled: NaN scalars, empty mode tuples
+    (the required columns plus the optional ones every model here returns)."""
+    return {
+        "dominant_frequency_hz": np.full(n, np.nan),
+        "instability_index": np.full(n, np.nan),
+        "unstable_frequencies_hz": [()] * n,
+        "mode_frequencies_hz": [()] * n,
+        "least_stable_frequency_hz": np.full(n, np.nan),
+        "frequency_hz": np.full(n, np.nan),
+    }
 
 
 @dataclass(frozen=True)

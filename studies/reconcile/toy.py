@@ -66,7 +66,12 @@ import numpy as np
 import pandas as pd
 
 from chatter import InvalidParameter
-from studies.reconcile.model import EffectSpec, check_effects, check_params
+from studies.reconcile.model import (
+    EffectSpec,
+    check_effects,
+    check_params,
+    empty_prediction,
+)
 
 __all__ = ["TOY_EFFECTS", "ToyEffect", "ToyState", "ToyWiperModel"]
 
@@ -351,14 +356,7 @@ class ToyWiperModel:
         strengths = check_effects(self, effects)
         arrays = self._arrays(conditions)
         n = len(conditions)
-        cols = {
-            "dominant_frequency_hz": np.full(n, np.nan),
-            "instability_index": np.full(n, np.nan),
-            "unstable_frequencies_hz": [()] * n,
-            "mode_frequencies_hz": [()] * n,
-            "least_stable_frequency_hz": np.full(n, np.nan),
-            "frequency_hz": np.full(n, np.nan),
-        }
+        cols = empty_prediction(n)
         if arrays["operating_rows"].size:
             self._operating(arrays, params, strengths, arrays["operating_rows"], cols)
         if arrays["modal"].any():
