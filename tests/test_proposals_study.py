@@ -39,15 +39,21 @@ speed_rad_s = 1.8
 """
 
 
-@pytest.fixture(scope="module")
-def study_dir(tmp_path_factory) -> Path:
-    root = tmp_path_factory.mktemp("prop")
-    (root / "toy.toml").write_text(SPACE, encoding="utf-8")
+def _toy_study(root: Path, evaluator: str, n: int, seed: int) -> Path:
+    """A toy study swept serially: ``evaluator`` a name in ``studies.proposals.toy``."""
+    spec = "studies.proposals.toy:evaluate"
+    (root / "toy.toml").write_text(SPACE.replace(spec, f"studies.proposals.toy:{evaluator}"),
+                                   encoding="utf-8")
     space = doe.load_space(root / "toy.toml")
     out = root / "toy"
-    doe.run_sweep(space, doe.design_lhs(space, 50, seed=0), toy.evaluate, out,
+    doe.run_sweep(space, doe.design_lhs(space, n, seed=seed), getattr(toy, evaluator), out,
                   backend="serial", jobs=1, progress=False)
     return out
+
+
+@pytest.fixture(scope="module")
+def study_dir(tmp_path_factory) -> Path:
+    return _toy_study(tmp_path_factory.mktemp("prop"), "evaluate", 50, seed=0)
 
 
 def test_split_space_design_vs_operating(study_dir):
@@ -130,14 +136,7 @@ def test_cli_propose_json(study_dir, tmp_path):
 
 @pytest.fixture(scope="module")
 def sprag_study_dir(tmp_path_factory) -> Path:
-    root = tmp_path_factory.mktemp("prop-sprag")
-    spec = "studies.proposals.toy:evaluate"
-    (root / "toy.toml").write_text(SPACE.replace(spec, spec + "_with_sprag"), encoding="utf-8")
-    space = doe.load_space(root / "toy.toml")
-    out = root / "toy"
-    doe.run_sweep(space, doe.design_lhs(space, 60, seed=1), toy.evaluate_with_sprag, out,
-                  backend="serial", jobs=1, progress=False)
-    return out
+    return _toy_study(tmp_path_factory.mktemp("prop-sprag"), "evaluate_with_sprag", 60, seed=1)
 
 
 def test_the_search_keeps_to_the_trusted_region(sprag_study_dir):
