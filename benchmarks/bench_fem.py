@@ -40,11 +40,12 @@ def main() -> None:
     ap.add_argument("--out", default="docs/data/bench_fem.json")
     ap.add_argument("--fidelities", default="coarse,default,fine")
     args = ap.parse_args()
-    from fem.cea import complex_modes_full, complex_modes_projected
+    from fem.cea import complex_modes_full, complex_modes_reduced
     from fem.pipeline import (
         analyze,
         build_wiper,
         modal_analysis,
+        project_assembly,
         projection_basis,
         split_parameters,
     )
@@ -64,9 +65,9 @@ def main() -> None:
         A = model.assembly
 
         def projected():
-            b = projection_basis(model)
-            return complex_modes_projected(A.M, A.C, A.K, b, band_hz=op.band_hz,
-                                           return_shapes=False)
+            b = projection_basis(model)  # what fem.analyze does: basis, projection, dense solve
+            return complex_modes_reduced(*project_assembly(A, b), b, band_hz=op.band_hz,
+                                         return_shapes=False)
 
         tp, _, cm = _measure(projected, args.repeats)
         n_band = len(cm)

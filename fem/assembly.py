@@ -83,6 +83,16 @@ class Assembly:
     contact_rows: sp.csr_matrix | None = None
 
     @property
+    def contact_stiffness_rows(self) -> sp.csr_matrix | None:
+        """The normal-gap and tangential rows of ``contact_rows``: every contact and friction
+        *stiffness* term acts through them (the axial rows carry only the transverse friction
+        damping)."""
+        if self.contact_rows is None:
+            return None
+        n_points = self.contact_rows.shape[0] // 3
+        return self.contact_rows[: 2 * n_points]
+
+    @property
     def K(self) -> sp.csr_matrix:
         return (self.K_sym + self.K_friction).tocsr()
 

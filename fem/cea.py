@@ -89,6 +89,7 @@ __all__ = [
     "check_projection_convergence",
     "complex_modes_full",
     "complex_modes_projected",
+    "complex_modes_reduced",
     "friction_matrices",
     "projection_cutoff_hz",
     "stability_boundary",
@@ -395,7 +396,7 @@ def complex_modes_projected(
     InvalidParameter
         Inconsistent sizes, complex input, or a rank-deficient basis (ill-conditioned ``Mr``).
     """
-    lo, hi = check_band(band_hz)
+    check_band(band_hz)
     phi = _basis_array(basis)
     ndof, m = phi.shape
     M = _as_matrix("M", M, ndof)
@@ -404,6 +405,31 @@ def complex_modes_projected(
     Mr = _project(M, phi)
     Kr = _project(K, phi)
     Cr = np.zeros((m, m)) if C is None else _project(C, phi)
+    return complex_modes_reduced(Mr, Cr, Kr, basis, band_hz=band_hz, return_shapes=return_shapes)
+
+
+def complex_modes_reduced(
+    Mr: np.ndarray,
+    Cr: np.ndarray,
+    Kr: np.ndarray,
+    basis: np.ndarray | RealModes,
+    *,
+    band_hz: tuple[float, float] = (0.0, 500.0),
+    return_shapes: bool = True,
+) -> ComplexModes:
+    """The dense part of :func:`complex_modes_projected`, from already projected matrices.
+
+    ``Mr, Cr, Kr`` are ``B^T M B`` etc. on the basis ``B`` (given for the zero-root
+    threshold and to map shapes back). Why separate: a caller that knows more about its
+    basis can project more cheaply (``fem.pipeline.project_assembly`` uses the Ritz
+    property of the pipeline's basis), and the dense solve must be the same either way.
+    """
+    lo, hi = check_band(band_hz)
+    phi = _basis_array(basis)
+    m = phi.shape[1]
+    for name, a in (("Mr", Mr), ("Cr", Cr), ("Kr", Kr)):
+        if np.shape(a) != (m, m):
+            raise InvalidParameter(f"{name}: expected shape ({m}, {m}), got {np.shape(a)}")
 
     cond = np.linalg.cond(Mr)
     if not np.isfinite(cond) or cond > _MASS_COND_MAX:

@@ -292,11 +292,12 @@ def enriched_basis(A: Assembly, fd: FrequencyDependence, basis: RealModes,
     M-orthonormal columns (ndof, m').
     """
     from scipy.linalg import eigh
-    from scipy.sparse.linalg import splu
+
+    from fem.spd_factor import factorize_spd
 
     Phi = basis.shapes
     inband = Phi[:, basis.frequency_hz <= band_high_hz]
-    X = splu(A.K_sym.tocsc()).solve(fd.R @ inband)
+    X = factorize_spd(A.K_sym).solve(fd.R @ inband)
     for _ in range(2):
         X = X - Phi @ (Phi.T @ (A.M @ X))
     G = X.T @ (A.M @ X)

@@ -76,9 +76,19 @@ def project(ops: SectionOperators, Phi: np.ndarray | None):
     return tuple(Phi.T @ (X @ Phi) for X in (ops.K00, ops.K01, ops.K11, ops.M0))
 
 
+_IDENTITY_TOL = 1e-12
+"""Largest deviation of a projected section mass from the identity that is rounding."""
+
+
 def extrude(ops: SectionOperators, line: LineMatrices, Phi: np.ndarray | None = None):
     """Global (K, M) of the prism; DOF ``node * r + k`` (node along x, section DOF or mode k)."""
     k00, k01, k11, m0 = project(ops, Phi)
+    if Phi is not None and np.abs(m0 - np.eye(m0.shape[0])).max() <= _IDENTITY_TOL:
+        # a mass-orthonormal basis (fem.section_basis) projects m0 to the identity up to
+        # rounding (1e-19 against 1.7e-3 on the diagonal); storing it as exactly the
+        # identity makes M = A0 (x) I, 5 non-zeros per row instead of 5 r, and the mass
+        # products of the eigen solver and the basis enrichment about 15x cheaper
+        m0 = sp.identity(m0.shape[0], format="csr")
     kron = sp.kron
     K = kron(line.A0, k00) + kron(line.A1, k01) + kron(line.A1.T, k01.T) + kron(line.A2, k11)
     M = kron(line.A0, m0)

@@ -23,7 +23,12 @@ from chatter import InvalidParameter
 from fem import layout as L
 from fem.assembly import Assembly, ContactLine, assemble
 from fem.blade import Blade, blade_section, build_blade
-from fem.cea import ComplexModes, complex_modes_projected, projection_cutoff_hz, verify_unstable
+from fem.cea import (
+    ComplexModes,
+    complex_modes_reduced,
+    projection_cutoff_hz,
+    verify_unstable,
+)
 from fem.effects import LIBRARY as EFFECT_LIBRARY
 from fem.effects import NO_EFFECTS, Effects, FrequencyDependence, check_effects
 from fem.frame import free_modes
@@ -34,6 +39,7 @@ from fem.operating import OperatingPoint
 from fem.parameters import DESIGN_RANGES_MM, BladeDesign, check_fidelity, preset
 from fem.preload import Preload, preloaded_operators, solve_preload
 from fem.real_modes import RealModes, real_modes
+from fem.spd_factor import eigenvalue_count_below, factorize_spd
 
 #: Windscreen glass thickness (m): laminated 2.1 + 0.76 + 2.1 mm.
 GLASS_THICKNESS_M = 0.00496
@@ -233,6 +239,7 @@ def projection_basis(
     static_correction: bool = True,
     friction_correction: bool = False,
     contact_correction: bool = True,
+    axial_rows: bool = False,
     cutoff_hz: float | None = None,
 ) -> RealModes:
     """Real modes of the frictionless symmetric system up to the documented cutoff, enriched.
@@ -243,17 +250,23 @@ def projection_basis(
     (Rayleigh-Ritz: the result is a set of real modes of ``K_sym``, ``M`` in the enlarged
     subspace):
 
-    * ``contact_correction`` (default on): ``F`` = every row of the contact interface (normal
-      gap, tangential and axial displacement at every contact point and station), i.e. the
-      static response to a unit force at each contact freedom. Every friction term of the
-      assembly acts through those rows (``K_friction = G_t^T (s mu W k) G_gap``, the damping
-      terms on ``G_t`` and ``G_ax``), so the basis then spans the static part of every
+    * ``contact_correction`` (default on): ``F`` = the normal-gap and tangential rows of the
+      contact interface at every contact point and station, i.e. the static response to a
+      unit force at each of those contact freedoms. Every contact and friction stiffness of
+      the assembly acts through those rows (``K_friction = G_t^T (s mu W k) G_gap``; the
+      friction-velocity damping on ``G_t``), so the basis spans the static part of every
       friction force exactly. Why it is needed: the friction force follows the normal force
       ``k_n gap`` with the stiff contact penalty, and on real modes alone the gap of a mode is
       resolved badly (a small difference multiplied by ``k_n``): projected without these
       vectors the baseline showed spurious unstable roots at 140-340 Hz. With them every
       unstable root in 0-500 Hz agreed with the full unsymmetric solve to 1e-4 or better
       (model card, section 6, table of bases).
+    * ``axial_rows`` (default off since 14 Dec): the axial rows too. They carry only the
+      transverse friction damping ``mu N / V``, whose static response to every in-band mode
+      is already in the damping corrections below. Leaving them out shrank the default
+      basis from 438 to 341 vectors and the basis + CEA time from 0.96 to 0.58 s, and moved
+      the unstable roots of baseline, NBM2 and NBM4 by 1.1e-6 relative at most (the index of
+      the baseline 20.898888 -> 20.898897 1/s).
     * ``static_correction`` (default on): ``F = C phi`` for every in-band mode ``phi`` (the
       structural damping is not proportional across the components).
     * ``friction_correction`` (default off): ``F = K_friction phi`` (contained in the contact
@@ -271,7 +284,8 @@ def projection_basis(
     if friction_correction:
         loads.append(A.K_friction @ inband)
     if contact_correction and A.contact_rows is not None:
-        loads.append(A.contact_rows.T.toarray())
+        rows = A.contact_rows if axial_rows else A.contact_stiffness_rows
+        loads.append(rows.T.toarray())
     if not loads:
         return modes
     return enrich_basis(A.K_sym, A.M, modes, np.column_stack(loads))
@@ -284,24 +298,63 @@ def enrich_basis(K_sym, M, modes: RealModes, loads: np.ndarray) -> RealModes:
     to unit M-norm before the rank is decided (loads of very different size, e.g. ``C phi``
     and ``K_friction phi``, would otherwise hide each other); directions with a Gram
     eigenvalue below ``1e-10`` are dropped as linearly dependent.
-    """
-    from scipy.linalg import eigh
-    from scipy.sparse.linalg import splu
 
-    X = splu(K_sym.tocsc()).solve(np.asarray(loads, dtype=float))
+    The result is a set of Ritz vectors: ``B^T M B = I`` and ``B^T K_sym B = diag(omega^2)``
+    to rounding, which :func:`project_assembly` relies on. Frequencies are signed (a negative
+    Ritz value, a statically unstable preloaded state, gives a negative frequency).
+
+    Cost: the sparse products and the dense Rayleigh-Ritz with the ~500 columns dominate, so
+    ``M Phi`` and ``M X`` are formed once and carried through the orthogonalisation and the
+    rank decision as linear combinations, and only the static block is diagonalised (below).
+    """
+    from scipy.linalg import cholesky, eigh, solve_triangular
+
+    X = factorize_spd(K_sym).solve(np.asarray(loads, dtype=float))
     Phi = modes.shapes
+    MPhi = np.asarray(M @ Phi)
     for _ in range(2):
-        X = X - Phi @ (Phi.T @ (M @ X))
-    norms = np.sqrt(np.abs(np.einsum("ij,ij->j", X, M @ X)))
-    X = X[:, norms > 0] / norms[norms > 0]
-    G = X.T @ (M @ X)
-    w, U = eigh(0.5 * (G + G.T))
+        X = X - Phi @ (MPhi.T @ X)
+    MX = np.asarray(M @ X)
+    norms = np.sqrt(np.abs(np.einsum("ij,ij->j", X, MX)))
+    nz = norms > 0
+    X, MX = X[:, nz] / norms[nz], MX[:, nz] / norms[nz]
+    w, U = eigh(_sym(X.T @ MX))
     keep = w > 1e-10 * w.max()
-    Q = np.column_stack([Phi, X @ (U[:, keep] / np.sqrt(w[keep]))])
-    Kq = Q.T @ (K_sym @ Q)
-    Mq = Q.T @ (M @ Q)
-    lam, Y = eigh(0.5 * (Kq + Kq.T), 0.5 * (Mq + Mq.T))
-    return RealModes(frequency_hz=np.sqrt(np.abs(lam)) / (2 * np.pi), shapes=Q @ Y, n_rigid=0)
+    T = U[:, keep] / np.sqrt(w[keep])
+    X = X @ T
+    # once more by Cholesky: T divides by Gram eigenvalues down to 1e-10, which leaves the
+    # columns M-orthonormal only to ~1e-8; project_assembly takes B^T M B = I as exact
+    R = cholesky(_sym(X.T @ np.asarray(M @ X)))
+    X = solve_triangular(R, X.T, trans="T").T  # M-orthonormal, M-orthogonal to the modes
+    # Rayleigh-Ritz on [Phi, X]. The block is diagonal: Phi^T M X = 0 by construction and
+    # Phi^T K X = Lambda Phi^T M X = 0 because the modes are eigenvectors (ARPACK converges
+    # them to machine precision), so only the static block needs an eigen solve.
+    lam_s, Y = eigh(_sym(X.T @ np.asarray(K_sym @ X)))
+    lam = np.concatenate([modes.omega2, lam_s])
+    shapes = np.column_stack([Phi, X @ Y])
+    order = np.argsort(lam, kind="stable")
+    lam, shapes = lam[order], shapes[:, order]
+    freq = np.sign(lam) * np.sqrt(np.abs(lam)) / (2 * np.pi)
+    return RealModes(frequency_hz=freq, shapes=shapes, n_rigid=0)
+
+
+def _sym(a: np.ndarray) -> np.ndarray:
+    return 0.5 * (a + a.T)
+
+
+def project_assembly(A: Assembly, basis: RealModes) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(M_r, C_r, K_r)``: the assembly projected on a Ritz basis of ``(K_sym, M)``.
+
+    For a basis with ``B^T M B = I`` and ``B^T K_sym B = diag(omega^2)`` (what
+    :func:`projection_basis` returns) only the friction stiffness and the damping need a
+    sparse product: ``K_r = diag(omega^2) + B^T K_friction B``, ``C_r = B^T C B``. This is
+    the same projection as ``fem.cea.complex_modes_projected`` forms (to rounding) with two
+    fewer products with the ~440 basis columns; a test compares the two.
+    """
+    B = basis.shapes
+    Kr = np.diag(basis.omega2) + B.T @ np.asarray(A.K_friction @ B)
+    Cr = B.T @ np.asarray(A.C @ B)
+    return np.eye(B.shape[1]), Cr, Kr
 
 
 def _shift_invert(K, M, k: int, sigma: float, op=None) -> tuple[np.ndarray, np.ndarray]:
@@ -318,17 +371,21 @@ def modes_up_to(K, M, f_max_hz: float, *, k0: int = 120) -> RealModes:
     """Every mode of a supported (no rigid-body motion) structure below ``f_max_hz``.
 
     One shift-invert Lanczos run (scipy ``eigsh``, shift 5 Hz below zero, scaled to the
-    problem) with ``k`` grown by 1.5x until the highest mode found lies above the cutoff.
-    ``fem.real_modes.real_modes`` does the same with more checks but ran about 9x slower here
-    (benchmarks); its residual check is kept for the tests.
+    problem) for exactly the modes below the cutoff plus one: the count comes from
+    Sylvester's law of inertia (``fem.spd_factor.eigenvalue_count_below``). When the count
+    cannot be trusted, ``k0`` is the first guess and ``k`` grows by 1.5x until the highest
+    mode found lies above the cutoff. ``fem.real_modes.real_modes`` does the same with more
+    checks but ran about 9x slower here (benchmarks); its residual check is kept for the
+    tests.
     """
-    from scipy.sparse.linalg import LinearOperator, splu
+    from scipy.sparse.linalg import LinearOperator
 
     n = K.shape[0]
     sigma = -(2 * np.pi * 5.0) ** 2
-    lu = splu((K - sigma * M).tocsc())  # factorised once, reused as k grows
+    lu = factorize_spd(K - sigma * M)  # factorised once, reused as k grows
     op = LinearOperator((n, n), matvec=lu.solve, dtype=float)
-    k = min(k0, n - 2)
+    count = eigenvalue_count_below(K, M, (2 * np.pi * f_max_hz) ** 2)
+    k = min(k0 if count is None else count + 1, n - 2)
     while True:
         w, V = _shift_invert(K, M, k, sigma, op)
         f = np.sqrt(np.abs(w)) / (2 * np.pi)
@@ -372,8 +429,8 @@ def analyze(parameters: Mapping[str, Any] | None = None, **kwargs: Any) -> dict[
     t["real_modes_s"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     A = model.assembly
-    cm: ComplexModes = complex_modes_projected(A.M, A.C, A.K, basis, band_hz=op.band_hz,
-                                               return_shapes=False)
+    cm: ComplexModes = complex_modes_reduced(*project_assembly(A, basis), basis,
+                                             band_hz=op.band_hz, return_shapes=False)
     fd = model.frequency_dependence
     if fd is not None:
         from fem.effects import complex_modes_frequency_dependent

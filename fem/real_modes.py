@@ -63,6 +63,7 @@ import scipy.sparse.linalg as spla
 from numpy.typing import ArrayLike
 
 from chatter.errors import ConvergenceError, InvalidParameter
+from fem.spd_factor import factorize_spd
 
 __all__ = [
     "DENSE_MAX_DOFS",
@@ -271,8 +272,8 @@ class _ShiftInvert:
 
     def _factor(self, sigma: float) -> None:
         try:
-            lu = spla.splu((self.K - sigma * self.M).tocsc())
-        except RuntimeError as exc:
+            lu = factorize_spd(self.K - sigma * self.M)
+        except ConvergenceError as exc:
             raise ConvergenceError(
                 f"factorising K - sigma M failed (sigma={sigma:.4g} rad^2/s^2): {exc}; "
                 "M must be positive definite; try another sigma_hz"

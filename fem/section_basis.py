@@ -38,10 +38,11 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.linalg import eigsh, splu
+from scipy.sparse.linalg import eigsh
 
 from fem.section import SectionOperators
 from fem.section_mesh import STEEL, SectionMesh
+from fem.spd_factor import factorize_spd
 
 #: Wavenumbers (rad/m) at which section waves are taken into the basis.
 WAVENUMBERS_RAD_M = (0.0, 20.0, 60.0, 150.0)
@@ -157,7 +158,7 @@ def tip_static_modes(smesh: SectionMesh, ops: SectionOperators) -> np.ndarray:
     n = ops.n_dofs
     held = region_dofs(ops, np.nonzero(smesh.material == STEEL)[0])
     inplane = np.setdiff1d(np.nonzero(~axial_mask(n))[0], held)
-    lu = splu(ops.K00[inplane][:, inplane].tocsc())
+    lu = factorize_spd(ops.K00[inplane][:, inplane])
     pos = np.full(n, -1)
     pos[inplane] = np.arange(len(inplane))
     tip = ops.basis.nodal_dofs[:, smesh.tip_nodes]
