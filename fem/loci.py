@@ -165,8 +165,14 @@ def coupling_events(
 def _frozen_rows(parameters: Mapping[str, Any], mus: Sequence[float], *,
                  reference_mu: float | None, damping_scale: float, confirm: bool,
                  transverse_damping: bool | None):
-    from fem.cea import complex_modes_full, complex_modes_projected
-    from fem.pipeline import build_wiper, projection_basis, resolve_effects, split_parameters
+    from fem.cea import complex_modes_full, complex_modes_reduced
+    from fem.pipeline import (
+        build_wiper,
+        project_assembly,
+        projection_basis,
+        resolve_effects,
+        split_parameters,
+    )
 
     params = {k: v for k, v in parameters.items() if k not in ("verify", "confirm")}
     if reference_mu is not None:
@@ -178,18 +184,20 @@ def _frozen_rows(parameters: Mapping[str, Any], mus: Sequence[float], *,
     if transverse_damping is not None:
         op = dataclasses.replace(op, transverse_damping=bool(transverse_damping))
     model = build_wiper(design, op, fidelity)
-    basis = projection_basis(model)
+    # the axial contact rows too: the transverse damping changes with mu, and the C phi
+    # corrections of the model's own mu do not span it at another mu
+    basis = projection_basis(model, axial_rows=True)
     Q = basis.shapes
     steps = []
     for mu in mus:
         A = frozen_assembly(model, float(mu))
         C = None if damping_scale == 0 else (A.C if damping_scale == 1 else damping_scale * A.C)
-        cm = complex_modes_projected(A.M, C, A.K, basis,
-                                     band_hz=op.band_hz, return_shapes=True)
+        cm = complex_modes_reduced(*project_assembly(A, basis, damping_scale=damping_scale), basis,
+                                   band_hz=op.band_hz, return_shapes=True)
         osc = cm.damping_ratio <= 1.0  # overdamped roots are not modes (as in analyze)
         lam = cm.eigenvalues[osc].copy()
         confirmed = np.zeros(lam.size, bool)
-        if confirm:
+        if confirm:  # None: off, as analyze for the base model (effects are refused here)
             unstable = cm.unstable[osc]
             for i in np.flatnonzero(unstable):
                 full = complex_modes_full(A.M, C, A.K,
@@ -211,7 +219,7 @@ def eigenvalue_loci(
     frozen_preload: bool = False,
     reference_mu: float | None = None,
     damping_scale: float = 1.0,
-    confirm: bool = True,
+    confirm: bool | None = None,
     transverse_damping: bool | None = None,
 ) -> dict[str, Any]:
     """Complex modes in the band at every friction coefficient of ``mus``.
@@ -220,7 +228,9 @@ def eigenvalue_loci(
     state, default the operating point's; ``damping_scale``: factor on the model's damping
     matrix, 0 to 10, 0 = undamped; ``transverse_damping`` overrides the operating point's).
     ``confirm``: every unstable projected root is replaced by the nearest root of the full
-    unsymmetric solve, as :func:`fem.pipeline.analyze` does. Keys: ``loci`` (rows:
+    unsymmetric solve. Default (None) as :func:`fem.pipeline.analyze`: off for the base model
+    (so that the loci at a friction value are the analysis at that value), on with
+    frequency-dependent effects on the re-solved loci. Keys: ``loci`` (rows:
     ``friction_coefficient``, ``mode`` = branch id (frozen: tracked by MAC; re-solved:
     frequency order), the mode record), ``first_unstable_friction_coefficient``; frozen only
     (the branches of the re-solved loci are not tracked): ``coupling``

@@ -342,18 +342,23 @@ def _sym(a: np.ndarray) -> np.ndarray:
     return 0.5 * (a + a.T)
 
 
-def project_assembly(A: Assembly, basis: RealModes) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def project_assembly(
+    A: Assembly, basis: RealModes, *, damping_scale: float = 1.0
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(M_r, C_r, K_r)``: the assembly projected on a Ritz basis of ``(K_sym, M)``.
 
     For a basis with ``B^T M B = I`` and ``B^T K_sym B = diag(omega^2)`` (what
     :func:`projection_basis` returns) only the friction stiffness and the damping need a
     sparse product: ``K_r = diag(omega^2) + B^T K_friction B``, ``C_r = B^T C B``. This is
     the same projection as ``fem.cea.complex_modes_projected`` forms (to rounding) with two
-    fewer products with the ~440 basis columns; a test compares the two.
+    fewer products with the ~340 basis columns; a test compares the two. ``damping_scale``
+    multiplies the damping (0: undamped), for the loci of ``fem.loci``.
     """
     B = basis.shapes
     Kr = np.diag(basis.omega2) + B.T @ np.asarray(A.K_friction @ B)
-    Cr = B.T @ np.asarray(A.C @ B)
+    Cr = np.zeros_like(Kr) if damping_scale == 0 else B.T @ np.asarray(A.C @ B)
+    if damping_scale not in (0, 1):
+        Cr = damping_scale * Cr
     return np.eye(B.shape[1]), Cr, Kr
 
 

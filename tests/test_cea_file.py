@@ -73,7 +73,10 @@ def test_coarse_baseline_record_matches_the_analysis(tmp_path):
     assert [m["frequency_hz"] for m in shapes] == [m["frequency_hz"] for m in least]
     nv = len(rec["shapes"]["section_mesh"]["y_mm"])
     for m in shapes:
-        assert m["root_mismatch"] < 1e-6
+        # the issue-3 tolerance of the projection (0.5 %): at mu 0.3 the least stable roots
+        # are the 483 / 487 Hz pair at the band's top (projected against full 2.6e-4 /
+        # 5.1e-4 relative, measured 14 Dec); the chatter roots agree to 1e-7
+        assert m["root_mismatch"] < 5e-3
         frac = m["energy_fraction"]
         assert set(frac) == {"blade", "frame", "glass"}
         assert min(frac.values()) >= 0 and sum(frac.values()) == pytest.approx(1.0)
