@@ -582,8 +582,14 @@ def verify_unstable(
 ) -> list[dict]:
     """Check every unstable projected root against the nearest root of the full solve.
 
-    For each unstable root of ``projected`` a full shift-invert solve is run at its frequency
-    and the nearest full root (in the complex plane) is compared.
+    For each unstable root of ``projected`` a full shift-invert solve is run with the shift
+    *at the root* (its real part and frequency) and the nearest full root (in the complex
+    plane) is compared. Why at the root and not on the imaginary axis at its frequency (as
+    before 14 Dec): a strongly unstable root (real part 4000 1/s at 200-475 Hz, found at
+    wide-neck designs near the sprag threshold) lies thousands of 1/s from the axis, farther
+    than many lightly damped roots of the same frequency, so the axis shift returned only
+    those and the root was reported as spurious; a dense solve of the full problem showed it
+    is real (docs/model-card.md, section 6).
 
     Returns
     -------
@@ -595,7 +601,8 @@ def verify_unstable(
     out = []
     lam_p = projected.eigenvalues[projected.unstable]
     for lp in lam_p:
-        full = complex_modes_full(M, C, K, near_hz=lp.imag / _TWO_PI, n=n, return_shapes=False)
+        full = complex_modes_full(M, C, K, near_hz=lp.imag / _TWO_PI, n=n,
+                                  shift_real_part=float(lp.real), return_shapes=False)
         if len(full) == 0:
             raise ConvergenceError(
                 f"full solve found no root near {lp.imag / _TWO_PI:.6g} Hz; try a larger n"

@@ -437,3 +437,22 @@ def test_bad_input_names_the_field():
         stability_boundary(
             lambda mu: complex_modes_projected(*hoffmann_system(mu, ks), basis), 4.0, 5.0
         )
+
+
+def test_verification_finds_a_root_far_from_the_imaginary_axis():
+    """An unstable root with a real part larger than the spacing of the lightly damped roots
+    around it (as at wide-neck designs near the sprag threshold: 4000 1/s at 200-475 Hz) is
+    confirmed by the full solve: the shift sits at the root, not on the axis (where the six
+    nearest roots are the undamped ones and the root was reported spurious before 14 Dec)."""
+    w_osc = 2 * np.pi * np.linspace(250.0, 350.0, 60)  # undamped, within 50 Hz of the root
+    w0, growth = 2 * np.pi * 300.0, 1500.0  # 1/s: farther from the axis than 2 pi 50 Hz
+    n = w_osc.size + 1
+    K = sp.diags(np.r_[w_osc**2, w0**2 + growth**2]).tocsr()
+    C = sp.diags(np.r_[np.zeros(w_osc.size), -2.0 * growth]).tocsr()
+    M = sp.identity(n, format="csr")
+    projected = complex_modes_projected(M, C, K, np.eye(n), band_hz=(0.0, 500.0))
+    assert projected.unstable_count == 1
+    (check,) = verify_unstable(M, C, K, projected)
+    assert check["unstable_full"]
+    assert check["real_part_full"] == pytest.approx(growth, rel=1e-9)
+    assert check["frequency_hz_full"] == pytest.approx(300.0, rel=1e-9)
