@@ -10,6 +10,9 @@ with the measured ones is stated, not searched for:
   3rd, 5th and 7th vertical bending modes (symmetric about the centre), which match
   61/153/286 Hz within 4 %. Which one the test saw is an open question (docs/model-card.md);
 * levers, primary lever, windscreen: in frequency order.
+
+:func:`hammer_test_set_ups` asks the pairing question the other way round: which simulated
+impact tests of the free blade (``fem.hammer_test``) list the measured peaks.
 """
 
 from __future__ import annotations
@@ -87,3 +90,28 @@ def validation_table(modal: dict[str, Any]) -> list[dict[str, Any]]:
             rows[-1]["ours_symmetric_pairing_hz"] = g
             rows[-1]["symmetric_pairing_error_pct"] = None if g is None else 100 * (g - m) / m
     return rows
+
+
+def hammer_test_set_ups(modal: dict[str, Any], *, band_high_hz: float = 400.0) -> list[dict]:
+    """Simulated hammer tests of the free blade against the measured rubber-blade modes.
+
+    Every direction (vertical ``z``, lateral ``y``) and drive/response pair of
+    ``fem.hammer_test.STANDARD_PAIRS``, with the analysed band starting at 5 Hz and at 20 Hz
+    (a test on a soft suspension with low coherence below 20 Hz would not list the first
+    bending mode); rows of ``fem.hammer_test.set_up_table``.
+    """
+    from fem.hammer_test import STANDARD_PAIRS, set_up_table, standard_points_m
+    from fem.pipeline import free_free_modes
+
+    blade, _ = modal["_blade_modes"]
+    n = 40
+    while True:  # every mode up to 1.5 x the band's top, for the superposition
+        modes = free_free_modes(blade.K, blade.M, n)
+        if modes.frequency_hz.max() >= 1.5 * band_high_hz or n >= blade.n_dofs // 3:
+            break
+        n *= 2
+    measured = [r["measured_hz"] for r in reference_component_modes()
+                if r["component"] == "rubber_blade"]
+    length = float(np.ptp(blade.line.basis.doflocs[0]))
+    return set_up_table(blade, modes, measured, points_m=standard_points_m(length),
+                        pairs=STANDARD_PAIRS, band_high_hz=band_high_hz)

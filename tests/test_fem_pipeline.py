@@ -121,6 +121,25 @@ def test_validation_table_against_measurements(coarse_modal):
         assert abs(by[("rubber_blade", m)]["symmetric_pairing_error_pct"]) < 10
 
 
+def test_hammer_test_set_ups_state_which_test_lists_the_first_bending_mode(coarse_modal):
+    """Every simulated vertical test with its points at the end or the centre (antinodes of
+    the first bending mode) lists that mode first when its band starts at 5 Hz, and none
+    from 20 Hz; the quarter point lies 0.026 L from the mode's node and does not see it."""
+    from fem.validation import hammer_test_set_ups, vertical_bending
+
+    blade, modes = coarse_modal["_blade_modes"]
+    first = vertical_bending(blade, modes, 1)[0][0]
+    rows = hammer_test_set_ups(coarse_modal)
+    assert {(r["direction"], r["band_low_hz"]) for r in rows} == {
+        ("z", 5.0), ("z", 20.0), ("y", 5.0), ("y", 20.0)}
+    for r in rows:
+        assert r["within_10_pct"] == (len(r["errors_pct"]) == 3
+                                      and max(map(abs, r["errors_pct"])) <= 10)
+        if r["direction"] == "z" and {r["drive"], r["response"]} <= {"end", "centre"}:
+            # (the rigid-body mass line and the 0.1 loss factor move the peak by up to 2 %)
+            assert (r["peaks_hz"][0] == pytest.approx(first, rel=0.05)) == (r["band_low_hz"] < 10)
+
+
 def test_evaluate_is_deterministic_and_flat():
     p = {"fidelity": "coarse", "friction_coefficient": 0.6}
     a, b = evaluate(p), evaluate(**p)
