@@ -225,11 +225,11 @@ def _preload(design: BladeDesign, fidelity: str, line_load_n_m: float, mu: float
     )
 
 
-#: First guess of the number of real modes below the projection cutoff, per fidelity
-#: (``modes_up_to`` grows it by 1.5x while the cutoff is not reached, which costs a second
-#: Lanczos run). Measured below 1.5 kHz on 13 Dec: coarse 102 (baseline), default 110-122
-#: (the six presets), fine 133; the guesses leave 15-35 % margin so that one run suffices.
-#: A fixed table, not a memory of the last run: the same inputs give the same numbers.
+#: Fallback first guess of the number of real modes below the projection cutoff, per
+#: fidelity, used only when the Sylvester count of ``modes_up_to`` cannot be trusted
+#: (``modes_up_to`` then grows it by 1.5x while the cutoff is not reached, which costs a
+#: second Lanczos run). Measured below 1.5 kHz on 13 Dec: coarse 102 (baseline), default
+#: 110-122 (the six presets), fine 133. A fixed table, not a memory of the last run.
 PROJECTION_K0 = {"coarse": 120, "default": 150, "fine": 160}
 
 
@@ -294,6 +294,11 @@ def projection_basis(
 def enrich_basis(K_sym, M, modes: RealModes, loads: np.ndarray) -> RealModes:
     """Rayleigh-Ritz on the modes plus the static responses ``K_sym^-1 loads``.
 
+    ``modes`` must be eigenvectors of ``(K_sym, M)`` (``modes_up_to``, ``real_modes``), not
+    Ritz vectors of some subspace: the Rayleigh-Ritz step below relies on
+    ``Phi^T K_sym X = 0`` for ``X`` M-orthogonal to them (a test checks it against the full
+    Rayleigh-Ritz).
+
     Each static vector is M-orthogonalised against the modes (twice, for rounding) and scaled
     to unit M-norm before the rank is decided (loads of very different size, e.g. ``C phi``
     and ``K_friction phi``, would otherwise hide each other); directions with a Gram
@@ -304,8 +309,8 @@ def enrich_basis(K_sym, M, modes: RealModes, loads: np.ndarray) -> RealModes:
     Ritz value, a statically unstable preloaded state, gives a negative frequency).
 
     Cost: the sparse products and the dense Rayleigh-Ritz with the ~500 columns dominate, so
-    ``M Phi`` and ``M X`` are formed once and carried through the orthogonalisation and the
-    rank decision as linear combinations, and only the static block is diagonalised (below).
+    ``M Phi`` is formed once for both orthogonalisation passes, and only the static block is
+    diagonalised (below).
     """
     from scipy.linalg import cholesky, eigh, solve_triangular
 

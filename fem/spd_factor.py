@@ -54,6 +54,12 @@ wiper's matrices has a relative residual of 1e-7 with either pivoting but a back
 3e-20; an unstable elimination shows up as a large backward error (element growth)."""
 
 
+def _splu_diagonal_pivots(A: sp.csc_matrix) -> spla.SuperLU:
+    """SuperLU on the diagonal, in a symmetric minimum-degree order (raises on a zero pivot)."""
+    return spla.splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                     options={"SymmetricMode": True})
+
+
 def _backward_error(A: sp.csc_matrix, lu) -> float:
     n = A.shape[0]
     # deterministic, and not special to any structure (a constant vector can be)
@@ -75,12 +81,7 @@ def factorize_spd(A) -> spla.SuperLU:
     """
     A = sp.csc_matrix(A)
     try:
-        lu = spla.splu(
-            A,
-            permc_spec="MMD_AT_PLUS_A",
-            diag_pivot_thresh=0.0,
-            options={"SymmetricMode": True},
-        )
+        lu = _splu_diagonal_pivots(A)
         eta = _backward_error(A, lu)
     except RuntimeError:  # an exactly zero pivot
         eta = np.inf
@@ -107,12 +108,7 @@ def eigenvalue_count_below(K, M, shift: float) -> int | None:
     """
     A = sp.csc_matrix(K - shift * M)
     try:
-        lu = spla.splu(
-            A,
-            permc_spec="MMD_AT_PLUS_A",
-            diag_pivot_thresh=0.0,
-            options={"SymmetricMode": True},
-        )
+        lu = _splu_diagonal_pivots(A)
     except RuntimeError:
         return None
     d = lu.U.diagonal()
