@@ -226,11 +226,15 @@ def test_cli_bad_input_exits_2_with_one_line(tmp_path):
 
 @pytest.mark.slow
 def test_real_fe_demo_end_to_end(tmp_path):
-    """The FE pipeline at coarse fidelity through every stage (a few minutes on 2 cores)."""
+    """The FE pipeline at coarse fidelity through every stage (about a minute on 2 cores).
+
+    24 points: about a third of the demo box's sliding states diverge (untrusted, left out),
+    and the surrogate needs 10 trusted points; 12 left 8 (this test failed from 13 Dec, when
+    the preload fix turned stalled preloads into divergent states, until 14 Dec)."""
     import fem
 
     out = tmp_path / "fe"
-    summary = run_demo(out, n=12, seed=0, jobs=2, n_trials=8, top_k=1,
+    summary = run_demo(out, n=24, seed=0, jobs=2, n_trials=8, top_k=1,
                        presets={"baseline": {"neck_width_mm": 1.0, "neck_height_mm": 1.0}})
     stages = summary["stages"]
     assert summary["settings"]["evaluator"] == "fem:evaluate"
@@ -245,4 +249,6 @@ def test_real_fe_demo_end_to_end(tmp_path):
     space = doe.load_space(default_space_path())
     direct = fem.evaluate({**space.fixed, "neck_width_mm": 1.0, "neck_height_mm": 1.0,
                            "friction_coefficient": float(row["friction_coefficient"])})
-    assert row["instability_index"] == pytest.approx(direct["instability_index"], rel=1e-9)
+    from studies.demo import TARGET  # the demo's target: the verification file holds it
+
+    assert row[TARGET] == pytest.approx(direct[TARGET], rel=1e-9)
