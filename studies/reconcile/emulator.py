@@ -59,6 +59,7 @@ from studies.reconcile.model import (
     EffectSpec,
     check_effects,
     check_params,
+    condition_kinds,
     empty_prediction,
 )
 
@@ -429,8 +430,7 @@ class FEEmulator:
                 raise InvalidParameter(
                     f"effect {e!r} unknown; accepted: {', '.join(self.effects) or 'none'}")
         conds = []
-        kind = (conditions["kind"].astype(str).to_numpy() if "kind" in conditions.columns
-                else np.full(len(conditions), "operating"))
+        kind = condition_kinds(conditions)
         seen = set()
         for i, row in enumerate(conditions.to_dict("records")):
             if kind[i] == "modal_test":
@@ -539,8 +539,7 @@ class FEEmulator:
         strengths = check_effects(self, effects)
         strengths = {e: min(s, self.effects[e].max_strength) for e, s in strengths.items()}
         n = len(conditions)
-        kind = (conditions["kind"].astype(str).to_numpy() if "kind" in conditions.columns
-                else np.full(n, "operating"))
+        kind = condition_kinds(conditions)
         records = conditions.to_dict("records")
         keys: list[str | None] = []
         needed: dict[str, _Condition] = {}

@@ -28,6 +28,7 @@ from studies.reconcile.model import (
     ForwardModel,
     check_effects,
     check_params,
+    condition_kinds,
     empty_prediction,
 )
 
@@ -146,8 +147,7 @@ class EvaluatorModel:
         params = check_params(self, params)
         strengths = check_effects(self, effects)
         n = len(conditions)
-        kind = (conditions["kind"].astype(str).to_numpy() if "kind" in conditions.columns
-                else np.full(n, "operating"))
+        kind = condition_kinds(conditions)
         records = conditions.to_dict("records")
         points, keys, index = [], [], {}
         for i, row in enumerate(records):

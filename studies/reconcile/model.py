@@ -67,11 +67,20 @@ __all__ = [
     "ForwardModel",
     "check_effects",
     "check_params",
+    "condition_kinds",
     "empty_prediction",
 ]
 
 #: Columns every prediction must contain.
 PREDICTION_COLUMNS = ("dominant_frequency_hz", "instability_index", "frequency_hz")
+
+
+def condition_kinds(conditions: pd.DataFrame) -> np.ndarray:
+    """The ``kind`` of every condition row as strings (``operating`` when the column is absent:
+    a table of operating conditions only)."""
+    if "kind" in conditions.columns:
+        return conditions["kind"].astype(str).to_numpy()
+    return np.full(len(conditions), "operating")
 
 
 def empty_prediction(n: int) -> dict[str, Any]:
