@@ -160,3 +160,30 @@ def test_complex_modes_reduced_checks_shapes():
 
     with pytest.raises(InvalidParameter, match="Kr"):
         complex_modes_reduced(np.eye(2), np.zeros((2, 2)), np.eye(3), np.eye(4)[:, :2])
+
+
+def test_spd_factor_falls_back_to_row_pivoting_when_the_check_fails(monkeypatch, caplog):
+    import logging
+
+    import fem.spd_factor as spd
+
+    A = _laplacian_2d(10)
+    monkeypatch.setattr(spd, "_backward_error", lambda A, lu: float("inf"))
+    with caplog.at_level(logging.INFO, logger="fem.spd_factor"):
+        lu = spd.factorize_spd(A)
+    b = np.cos(np.arange(A.shape[0]))
+    np.testing.assert_allclose(A @ lu.solve(b), b, atol=1e-10)
+    assert "row pivoting" in caplog.text
+    assert spd.eigenvalue_count_below(A, sp.identity(A.shape[0]), 1.0) is None
+
+
+def test_modes_up_to_without_a_trusted_count_finds_the_same_modes(coarse_model, monkeypatch):
+    """The fallback (a guessed count grown by 1.5x) gives what the Sylvester-sized run gives."""
+    import fem.pipeline as pipeline
+
+    A = coarse_model.assembly
+    sized = modes_up_to(A.K_sym, A.M, 1500.0)
+    monkeypatch.setattr(pipeline, "eigenvalue_count_below", lambda *a, **k: None)
+    guessed = pipeline.modes_up_to(A.K_sym, A.M, 1500.0, k0=40)  # too few: grows twice
+    assert guessed.n_modes == sized.n_modes
+    np.testing.assert_allclose(guessed.frequency_hz, sized.frequency_hz, rtol=1e-9)
