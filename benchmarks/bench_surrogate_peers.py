@@ -27,6 +27,11 @@ Peers come from the optional extra: ``pip install -e ".[bench]"``. Run::
         --json docs/data/bench_surrogate_peers.json
     python benchmarks/bench_surrogate_peers.py --fe-study STUDY \
         --json docs/data/bench_surrogate_peers_fe.json
+    python benchmarks/bench_surrogate_peers.py --coverage-seeds 10 \
+        --json docs/data/bench_surrogate_coverage.json
+
+(``--coverage-seeds``: our Branin coverage over design seeds, for how much of one
+coverage figure is the design drawn; ``--table FILE`` prints any of these tables.)
 
 (the FE part moves with the FE model: re-run it after a physics change).
 """
@@ -233,6 +238,54 @@ def run_analytic(seed: int = 0, only: tuple[str, ...] = ()) -> list[dict]:
     return rows
 
 
+def run_coverage_spread(data: str = "branin", seeds=range(10),
+                        kernels=("auto", "matern52")) -> list[dict]:
+    """Our 95 % coverage on the 2000 test points over LHS design seeds (same sizes as
+    :func:`run_analytic`): how much of a coverage figure is the one design drawn.
+
+    Per fit: the coverage, its binomial standard error over the test points and its exact
+    (Clopper-Pearson) 95 % interval, the RMSE, the chosen kernel and every bound hit.
+    """
+    from surrogate.validation import coverage_interval
+
+    f, d, sizes = ANALYTIC[data]
+    Xt = qmc.LatinHypercube(d=d, seed=99).random(2000)
+    yt = f(Xt)
+    rows = []
+    for n in sizes:
+        for kernel in kernels:
+            for seed in seeds:
+                X = qmc.LatinHypercube(d=d, seed=seed).random(n)
+                model = Ours(d, 0, kernel_family=kernel).fit(X, f(X))
+                mean, sd = model.predict(Xt)
+                inside = int(np.sum(np.abs(yt - mean) <= Z95 * sd))
+                p = inside / len(yt)
+                lo, hi = coverage_interval(inside, len(yt))
+                row = {"data": data, "n": n, "kernel_family": kernel, "design_seed": seed,
+                       **_scores(yt, mean, sd), "coverage_se": float(np.sqrt(p * (1 - p)
+                                                                            / len(yt))),
+                       "coverage_ci": [lo, hi], **model.info}
+                rows.append(row)
+                print(json.dumps(row), flush=True)
+    return rows
+
+
+def coverage_summary(rows: list[dict]) -> str:
+    """One line per size and kernel: coverage over design seeds, and the RMSE."""
+    import pandas as pd
+
+    df = pd.DataFrame(rows)
+    lines = ["| data | n | kernel | coverage per design seed | mean (sd) | in 0.90-0.99 "
+             "| median RMSE |", "|---|---|---|---|---|---|---|"]
+    for (data, n, kernel), part in df.groupby(["data", "n", "kernel_family"], sort=False):
+        c = part["coverage_95"].to_numpy()
+        seeds = " ".join(f"{v:.3f}" for v in c)
+        lines.append(f"| {data} | {n} | {kernel} | {seeds} | {c.mean():.3f} ({c.std(ddof=1):.3f}) "
+                     f"| {int(np.sum((c >= 0.90) & (c <= 0.99)))} of {len(c)} "
+                     f"| {part['rmse'].median():.3g} |")
+    return "\n".join(lines)
+
+
 def run_fe(study: str, target: str = "chatter_index", fold_seeds=(0, 1, 2),
            only: tuple[str, ...] = ()) -> list[dict]:
     """5-fold CV of every model on the trusted points of an FE study (same folds for all)."""
@@ -365,6 +418,8 @@ def main() -> None:
     ap.add_argument("--json", default=None, metavar="FILE", help="write the rows here")
     ap.add_argument("--only", nargs="*", default=(), metavar="MODEL",
                     help="run only the models whose names start so (e.g. ours sklearn)")
+    ap.add_argument("--coverage-seeds", type=int, default=0, metavar="N",
+                    help="Branin: our coverage over N LHS design seeds (auto and Matern 5/2)")
     ap.add_argument("--table", default=None, metavar="FILE.json",
                     help="print the markdown tables of a stored run and exit")
     a = ap.parse_args()
@@ -373,6 +428,8 @@ def main() -> None:
         for part in ("analytic", "fe"):
             if stored.get(part):
                 print(markdown(stored[part]) + "\n")
+        if stored.get("coverage_spread"):
+            print(coverage_summary(stored["coverage_spread"]) + "\n")
         return
     out: dict = {}
     with threadpool_limits(limits=1, user_api="blas"):
@@ -380,6 +437,8 @@ def main() -> None:
             out["analytic"] = run_analytic(only=tuple(a.only))
         if a.timing:
             out["timing"] = run_timing()
+        if a.coverage_seeds:
+            out["coverage_spread"] = run_coverage_spread(seeds=range(a.coverage_seeds))
         if a.fe_study:
             out["fe"] = run_fe(a.fe_study, a.target, fold_seeds=tuple(a.fold_seeds),
                                only=tuple(a.only))
