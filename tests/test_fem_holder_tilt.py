@@ -144,10 +144,14 @@ def test_a_holder_leaning_back_couples_lateral_modes_in_the_chatter_band():
 def test_energy_split_names_the_arms_sway():
     """The 11.5 Hz root of the calibrated point: the arm and levers carry most of the kinetic
     and all but a little of the strain energy, and the blade only translates (rigid lateral
-    motion along its length): the sway, not a blade mode. Fractions of each split sum to 1."""
+    motion along its length): the sway, not a blade mode. Fractions of each split sum to 1.
+    At the primary yoke, where the campaigns' accelerometer sat, it moves along the stroke
+    (frame y) only: campaign A's 11.54 Hz, its calibration target, was read on the Z axis
+    (model card 7b: the pairing's direction is an open question)."""
     from fem.cea import complex_modes_reduced
     from fem.mode_energy import energy_split
     from fem.pipeline import project_assembly, projection_basis
+    from fem.simulation import primary_yoke_rows
 
     design, op, fid, _ = split_parameters({"fidelity": "coarse"})
     model = build_wiper(design, op, fid)
@@ -163,6 +167,8 @@ def test_energy_split_names_the_arms_sway():
     assert e["strain"]["frame"] > 0.9
     assert e["blade_kinetic"]["lateral_rigid"] > 0.9
     assert e["dominant"]["blade_kinetic"] == "lateral_rigid"
+    yoke = np.abs(primary_yoke_rows(model) @ cm.shapes[:, i]) ** 2
+    assert yoke[1] / yoke.sum() > 0.99  # x, y, z: along the stroke
 
 
 def test_tilt_tolerance_reports_the_worse_end_and_both_ends():
