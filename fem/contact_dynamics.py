@@ -534,25 +534,11 @@ class _JacobianSolver:
             parts.append(np.zeros((n_p,) + u.shape[1:]) + acc)
         return np.concatenate(parts)
 
-    def _sparse_DF(self, D: np.ndarray):
-        """``D_F`` (rows ``F``, all columns) as a sparse matrix: one product per use."""
-        import scipy.sparse as sp
-
-        n_p, nb = self.n_p, self.nb
-        rows, cols, vals = [], [], []
-        base = np.arange(n_p)
-        for r, i in enumerate(self.blocks):
-            for j in range(nb):
-                d = D[:, i, j]
-                if np.any(d):
-                    rows.append(r * n_p + base)
-                    cols.append(j * n_p + base)
-                    vals.append(d)
-        if not vals:  # no friction and every point in contact: D_F = 0
-            return sp.csr_matrix((len(self.F), nb * n_p))
-        return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows),
-                                                     np.concatenate(cols))),
-                             shape=(len(self.F), nb * n_p))
+    def _DF_times(self, D_sel: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """``D_F w`` for a full-length vector ``w``, with ``D_sel = D[:, blocks, :]``: per
+        point a small block product (a sparse matrix's construction and per-product overhead
+        cost more than this arithmetic; measured: 0.7 ms per direction to build it)."""
+        return np.einsum("pij,jp->ip", D_sel, w.reshape(self.nb, self.n_p)).reshape(-1)
 
     def _select(self, blocks: tuple[int, ...]) -> None:
         if blocks != self.blocks:
@@ -582,11 +568,11 @@ class _JacobianSolver:
             self._factorise(D)
             return r + self.HW_F @ getrs(*self.lu, b)[0]
         lu, HW_F = self.lu, self.HW_F
-        DF = self._sparse_DF(D)
+        D_sel = np.ascontiguousarray(D[:, list(self.blocks), :])
 
         def apply(u):  # C C_ref^-1 u, with C z = z - D_F (HW_F z) never formed
             z = getrs(*lu, u)[0]
-            return z - DF @ (HW_F @ z)
+            return z - self._DF_times(D_sel, HW_F @ z)
 
         u, its, ok = _gmres(apply, b, _GMRES_RTOL, _GMRES_MAX)
         self.gmres_iterations += its
