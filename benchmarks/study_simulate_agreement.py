@@ -42,6 +42,10 @@ def _list(v) -> list[float]:
     return [float(x) for x in (v or [])]
 
 
+def _float(v) -> float | None:
+    return None if v is None or not math.isfinite(float(v)) else float(v)
+
+
 def compare_row(row: dict) -> dict:
     """One design's CEA-versus-run figures (see the module docstring)."""
     f = np.array(_list(row["mode_frequencies_hz"]))
@@ -55,9 +59,12 @@ def compare_row(row: dict) -> dict:
         "cea_unstable": index > 0,
         "grows": None if rate is None else rate > 0,
         "chatter": bool(row["chatter"]),
-        "amplitude_m_s2": float(row["amplitude_m_s2"]),
-        "stick_fraction": float(row["stick_fraction"]),
-        "separation_fraction": float(row["separation_fraction"]),
+        # None where the run stopped at the end of its linear phase (--stop-at-onset)
+        "amplitude_m_s2": _float(row.get("amplitude_m_s2")),
+        "stick_fraction": _float(row.get("stick_fraction")),
+        "separation_fraction": _float(row.get("separation_fraction")),
+        "stopped_at_onset": bool(row.get("stopped_at_onset", False)),
+        "nonlinear_onset_s": _float(row.get("nonlinear_onset_s")),
         "relative_error": None if rate is None or index == 0 else (rate - index) / abs(index),
     }
     fsim = row.get("dominant_frequency_full_band_hz")
@@ -132,6 +139,10 @@ def main() -> None:
                     help="a point's wall-clock limit (the sweep runner's): the violently "
                          "unstable designs (real parts of 1e3 1/s) spend minutes in their "
                          "nonlinear phase; timed-out points are counted as such")
+    ap.add_argument("--stop-at-onset", action="store_true",
+                    help="end each run at its first stick or lift-off (fem.simulate's "
+                         "stop_at_onset): the growth rate is the full run's, the costly "
+                         "nonlinear phase is skipped; no settled amplitude")
     ap.add_argument("--summarise-only", action="store_true",
                     help="no evaluation: summarise the points the study folder holds (e.g. "
                          "of a sweep stopped part way; rerunning without it continues)")
@@ -148,6 +159,8 @@ def main() -> None:
              .with_fixed("holder_tilt_tolerance_deg", args.holder_tilt_tolerance_deg))
     if args.perturbation_m_s is not None:
         space = space.with_fixed("perturbation_m_s", args.perturbation_m_s)
+    if args.stop_at_onset:
+        space = space.with_fixed("stop_at_onset", True)
     design = doe.design_lhs(space, args.n, seed=args.seed)
     t0 = time.perf_counter()
     if args.summarise_only:
@@ -171,6 +184,8 @@ def main() -> None:
                     "n_trusted": len(trusted),
                     "n_trusted_incomplete_runs": incomplete,
                     "duration_s": args.duration_s, "perturbation_m_s": args.perturbation_m_s,
+                    "stop_at_onset": args.stop_at_onset,
+                    "stopped_at_onset": sum(p["stopped_at_onset"] for p in points),
                     "holder_tilt_tolerance_deg": args.holder_tilt_tolerance_deg,
                     "fidelity": args.fidelity, "wall_s_this_run": wall,
                     "median_time_simulate_s": float(ok["time_simulate_s"].median())})

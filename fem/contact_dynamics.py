@@ -228,6 +228,8 @@ class TimeHistory:
     timings_s: dict[str, float] = field(default_factory=dict)
     #: None, or why the run stopped early (the history ends at the failing step)
     failure: str | None = None
+    #: the run stopped at its first stick or lift-off (``integrate(stop_at_onset=True)``)
+    stopped_at_onset: bool = False
 
     @property
     def acceleration_time_s(self) -> np.ndarray:
@@ -715,6 +717,7 @@ def integrate(
     tolerance: float = 1e-6,
     progress: Callable[[int, int], None] | None = None,
     partial: bool = False,
+    stop_at_onset: bool = False,
 ) -> TimeHistory:
     """Integrate from ``(q0, v0)`` (perturbations from steady sliding) for ``n_steps``.
 
@@ -730,6 +733,11 @@ def integrate(
     (a run that blows up, e.g. from a sliding state that is itself statically unstable).
     A step gets at most ``_STEP_ITERATION_BUDGET`` Newton iterations over all its splits.
     ``progress(done, n_steps)``: called after every step (a progress display).
+    ``stop_at_onset``: end the run at the first step after which some contact point sticks
+    or has lifted off (the end of the linear phase; the history ends there,
+    ``stopped_at_onset`` set). What the linear phase says (its growth rate) is the same as in
+    the full run, bit for bit; the stick-slip and lift-off that follow are what costs (many
+    Newton iterations per step), so a study of growth rates need not pay for them.
     """
     import time
 
@@ -788,6 +796,7 @@ def integrate(
         return advance(level + 1, *state[:5], index, state[4])
 
     failure = None
+    stopped = False
     done = n_steps
     for step in range(n_steps):
         # predictor: the contact force extrapolated linearly from the last two steps
@@ -811,7 +820,10 @@ def integrate(
             raise ConvergenceError(f"the state became non-finite at step {step + 1}")
         if progress is not None:
             progress(step + 1, n_steps)
-    if failure is not None:  # the history up to the failing step
+        if stop_at_onset and (law.stick.any() or law.lifted.any()):
+            stopped, done = True, step + 1
+            break
+    if done < n_steps:  # the history up to the failing step, or to the onset
         disp, vel, en = disp[:done + 1], vel[:done + 1], en[:done + 1]
         stick, sep, acc = stick[:done + 1], sep[:done + 1], acc[:done]
     return TimeHistory(
@@ -820,7 +832,7 @@ def integrate(
         newton_iterations=sum(st.iterations for st in steppers.values()),
         factorisations=sum(st.factorisations for st in steppers.values()), state=(q, v),
         time_step_s=h, split_steps=splits,
-        timings_s={"integrate_s": time.perf_counter() - t_start},
+        timings_s={"integrate_s": time.perf_counter() - t_start}, stopped_at_onset=stopped,
     )
 
 

@@ -120,7 +120,8 @@ QUIET_AMPLITUDE_M_S2 = 1.0
 
 #: Keys of the simulation accepted besides the FE model's (``fem.pipeline.ACCEPTED_KEYS``)
 #: by :func:`evaluate_simulated` (sweep tables): the run's settings.
-SIMULATION_KEYS = ("duration_s", "time_step_s", "perturbation_m_s", "simulation_seed")
+SIMULATION_KEYS = ("duration_s", "time_step_s", "perturbation_m_s", "simulation_seed",
+                   "stop_at_onset")
 
 _AXES = ("x", "y", "z")
 _LIP_FACE = ("contact_direction: the time-domain simulation integrates the physical contact "
@@ -273,12 +274,26 @@ def analyse_history(th: TimeHistory, *, band_high_hz: float,
     rms = [math.sqrt(float(np.mean(np.sum(p * p, axis=1)))) for p in (a0[:half], a0[half:])]
     settled_energy = float(np.mean(th.energy[first:]))
     ratio = settled_energy / th.energy[0] if th.energy[0] > 0 else math.inf
+    peak = _peak(t_acc, acc, CHATTER_BAND_HZ)
+    peak_wide = _peak(t_acc, acc, (CHATTER_BAND_HZ[0], float(band_high_hz)))
+    if th.stopped_at_onset:  # a linear phase only: nothing has settled
+        return {
+            "chatter": bool(ratio >= CHATTER_ENERGY_RATIO), "limit_cycle": False,
+            "dominant_frequency_hz": None if peak is None else peak["peak_hz"],
+            "peak_sigma_hz": None if peak is None else peak["sigma_hz"],
+            "peak_magnitude_m_s2": None,
+            "dominant_frequency_full_band_hz": None if peak_wide is None
+            else peak_wide["peak_hz"],
+            "amplitude_m_s2": None, "amplitude_axes_m_s2": None, "amplitude_db": None,
+            "growth_rate_1_s": rate, "growth_fit_window_s": list(window),
+            "nonlinear_onset_s": float(th.time_s[-1]), "energy_ratio": float(ratio),
+            "stick_fraction": None, "separation_fraction": None,
+            "settled_window_s": None,
+        }
     stick = float(np.mean(th.stick_fraction[first + 1:]))
     separation = float(np.mean(th.separation_fraction[first + 1:]))
     limit_cycle = bool((stick > 0 or separation > 0) and max(rms) > 0
                        and abs(rms[1] - rms[0]) <= LIMIT_CYCLE_TOLERANCE * max(rms))
-    peak = _peak(t_acc, acc, CHATTER_BAND_HZ)
-    peak_wide = _peak(t_acc, acc, (CHATTER_BAND_HZ[0], float(band_high_hz)))
     return {
         "chatter": bool(ratio >= CHATTER_ENERGY_RATIO or limit_cycle),
         "limit_cycle": limit_cycle,
@@ -333,6 +348,7 @@ def simulate(
     seed: int = 0,
     regularisation_m_s: float = REGULARISATION_M_S,
     progress: Callable[[int, int], None] | None = None,
+    stop_at_onset: bool = False,
     **kwargs: Any,
 ) -> dict[str, Any]:
     """Integrate the preloaded wiper from steady sliding plus a small perturbation.
@@ -345,7 +361,11 @@ def simulate(
     the same numbers. Bad input raises ``InvalidParameter`` naming the field.
     ``time_step_s`` None: ``STEPS_PER_PERIOD`` steps per period of the highest unstable CEA
     root, at most ``MAX_TIME_STEP_S``. ``progress(done, n_steps)`` is called after every
-    time step (a progress display).
+    time step (a progress display). ``stop_at_onset``: end the run at the first stick or
+    lift-off (``fem.contact_dynamics.integrate``): the growth rate, the growing response's
+    frequency (the Welch peak of the second half of the linear phase, when long enough) and
+    ``nonlinear_onset_s`` as in the full run; the settled figures (amplitude, limit cycle,
+    stick and lift-off shares) None; ``stopped_at_onset`` says whether it happened.
     """
     from fem.cea import complex_modes_reduced
     from fem.pipeline import (
@@ -395,7 +415,8 @@ def simulate(
     timings["system_s"] = time.perf_counter() - t0
     th = integrate(system, np.zeros(system.n_dofs), v0, time_step_s=time_step_s,
                    n_steps=n_steps, output_rows=yoke, progress=progress,
-                   tolerance=NEWTON_TOLERANCE, partial=True)
+                   tolerance=NEWTON_TOLERANCE, partial=True,
+                   stop_at_onset=bool(stop_at_onset))
     timings["integrate_s"] = th.timings_s["integrate_s"]
     out: dict[str, Any] = {
         "parameters": {**design.to_dict(), **op.to_dict(), "fidelity": fidelity,
@@ -403,12 +424,14 @@ def simulate(
         "settings": {"duration_s": float(duration_s), "time_step_s": float(time_step_s),
                      "perturbation_m_s": float(perturbation_m_s), "seed": int(seed),
                      "regularisation_m_s": float(regularisation_m_s), "n_steps": n_steps,
+                     "stop_at_onset": bool(stop_at_onset),
                      "n_coordinates": int(system.n_dofs),
                      "n_contact_points": int(system.contacts.n_points),
                      "transverse_friction": system.contacts.axial is not None},
         **analyse_history(th, band_high_hz=op.band_high_hz),
         "completed": th.failure is None,
         "failure": th.failure,
+        "stopped_at_onset": bool(th.stopped_at_onset),
         "cea_instability_index": cm.instability_index,
         "cea_chatter_index": cm.summary()["chatter_index"],
         "cea_dominant_frequency_hz": cm.dominant_frequency_hz,
@@ -432,7 +455,7 @@ def simulate(
 _SWEEP_OUTPUTS = ("chatter", "limit_cycle", "amplitude_m_s2", "amplitude_db", "growth_rate_1_s",
                   "stick_fraction", "separation_fraction", "energy_ratio", "nonlinear_onset_s",
                   "peak_magnitude_m_s2", "dominant_frequency_full_band_hz", "completed",
-                  "newton_iterations", "cea_instability_index")
+                  "newton_iterations", "cea_instability_index", "stopped_at_onset")
 
 
 def evaluate_simulated(parameters: Mapping[str, Any] | None = None,
@@ -440,7 +463,7 @@ def evaluate_simulated(parameters: Mapping[str, Any] | None = None,
     """The sweep runner's call with the simulation: ``fem.evaluate``'s record plus the run.
 
     Accepts the names of ``fem.evaluate`` and :data:`SIMULATION_KEYS` (``duration_s``,
-    ``time_step_s``, ``perturbation_m_s``, ``simulation_seed``; defaults as
+    ``time_step_s``, ``perturbation_m_s``, ``simulation_seed``, ``stop_at_onset``; defaults as
     :func:`simulate`). Adds ``chatter``, ``amplitude_m_s2``, ``amplitude_db``,
     ``growth_rate_1_s``, ``stick_fraction``, ``separation_fraction`` and the other scalars
     of :func:`simulate`, with ``simulated_frequency_hz`` for the simulation's dominant
@@ -482,6 +505,7 @@ _SIMULATION_RANGES = {
     "time_step_s": (1e-6, 2e-3),
     "perturbation_m_s": (1e-9, 0.1),
     "simulation_seed": (0, 2**31 - 1),
+    "stop_at_onset": (True, False),
 }
 
 evaluate_simulated.parameter_ranges = _parameter_ranges()  # type: ignore[attr-defined]

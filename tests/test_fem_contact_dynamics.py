@@ -138,6 +138,27 @@ def test_hoffmann_growth_rate_in_the_linear_phase_is_the_cea_real_part():
     assert rate == pytest.approx(sigma, rel=0.01)
 
 
+def test_a_run_stopped_at_its_onset_is_the_full_runs_linear_phase():
+    """``stop_at_onset``: the history ends at the first stick or lift-off, and up to there it
+    is the full run's, sample for sample (so the growth rate fitted over the linear phase is
+    the same); the full run goes on into the nonlinear phase."""
+    ks = hoffmann_stiffness()
+    mu = 1.2 * hoffmann_mu_crit(ks)
+    system = ReducedSystem(stiffness=ks / MASS_KG, contacts=hoffmann_contact(mu))
+    kw = dict(time_step_s=2e-4, n_steps=4000)
+    full = integrate(system, np.zeros(2), np.array([1e-5, 0.0]), **kw)
+    stop = integrate(system, np.zeros(2), np.array([1e-5, 0.0]), stop_at_onset=True, **kw)
+    nonlinear = (full.stick_fraction > 0) | (full.separation_fraction > 0)
+    onset = int(np.argmax(nonlinear))
+    assert nonlinear.any() and onset < kw["n_steps"] - 1000  # the full run goes on past it
+    assert stop.stopped_at_onset and not full.stopped_at_onset
+    assert len(stop.time_s) == onset + 1 and stop.failure is None
+    assert np.array_equal(stop.energy, full.energy[:onset + 1])
+    assert np.array_equal(stop.acceleration, full.acceleration[:onset])
+    assert growth_rate(stop.time_s, stop.energy, onset) == growth_rate(full.time_s,
+                                                                       full.energy, onset)
+
+
 def test_hoffmann_below_the_flutter_threshold_does_not_grow():
     ks = hoffmann_stiffness()
     system = ReducedSystem(stiffness=ks / MASS_KG,

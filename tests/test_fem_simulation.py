@@ -163,3 +163,18 @@ def test_the_baselines_growth_in_the_linear_phase_is_the_cea_real_part():
     res = simulate({"fidelity": "coarse"}, duration_s=1.0, perturbation_m_s=1e-5)
     assert res["cea_instability_index"] > 0
     assert res["growth_rate_1_s"] == pytest.approx(res["cea_instability_index"], rel=0.1)
+
+
+def test_simulate_stopped_at_onset_reports_the_linear_phase_only():
+    """A large start (0.1 m/s) reaches stick or lift-off within the run; stopped there, the
+    run reports its growth rate and onset, and no settled figures."""
+    res = simulate({"fidelity": "coarse"}, duration_s=0.3, perturbation_m_s=0.1,
+                   stop_at_onset=True)
+    assert res["stopped_at_onset"] and res["completed"]
+    assert 0 < res["nonlinear_onset_s"] < 0.3
+    assert res["settings"]["stop_at_onset"]
+    assert len(res["record"]["time_s"]) < res["settings"]["n_steps"]
+    assert res["growth_rate_1_s"] > 0
+    for key in ("amplitude_m_s2", "amplitude_db", "stick_fraction", "separation_fraction"):
+        assert res[key] is None
+    assert res["limit_cycle"] is False

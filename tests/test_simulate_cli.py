@@ -32,6 +32,15 @@ def test_simulate_prints_json_and_writes_the_record(tmp_path):
     assert len(rec) == out["settings"]["n_steps"]
 
 
+def test_simulate_stopped_at_onset_prints_its_summary_without_settled_figures():
+    """The text summary of a run with nothing settled (it crashed on the missing amplitude)."""
+    r = _chatter("simulate", "--fidelity", "coarse", "--duration-s", "0.3",
+                 "--perturbation-m-s", "0.1", "--stop-at-onset")
+    assert r.returncode == 0, r.stderr
+    assert "no settled amplitude (stopped at the onset" in r.stdout
+    assert "growth +" in r.stdout
+
+
 @pytest.mark.parametrize(
     "args, field",
     [(("--duration-s", "100"), "duration_s"), (("--setting", "bogus"), "setting"),

@@ -49,6 +49,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help="RMS initial sliding-velocity perturbation of the tips, m/s "
                         f"(default {DEFAULT_PERTURBATION_M_S:g})")
     g.add_argument("--seed", type=int, default=0, help="seed of the perturbation (default 0)")
+    g.add_argument("--stop-at-onset", action="store_true",
+                   help="end the run at the first stick or lift-off: the linear phase's growth "
+                        "rate and frequency, no settled amplitude (a fast growth-rate check)")
     parser.add_argument("--csv", default=None, metavar="FILE",
                         help="write the primary yoke's acceleration record (time, 3 axes)")
 
@@ -95,6 +98,12 @@ def _progress(enabled: bool):
         if done == total:
             bar.close()
 
+    def finish() -> None:  # a run that stopped early (at its onset, or failed)
+        bar = state.get("bar")
+        if bar is not None and bar.n < bar.total:
+            bar.close()
+
+    update.finish = finish  # type: ignore[attr-defined]
     return update
 
 
@@ -104,9 +113,12 @@ def run(args: argparse.Namespace) -> int:
 
     p = {**design_parameters(args), **operating_parameters(args)}
     split_parameters(p)  # validate everything before any work
+    progress = _progress(not args.json)
     res = simulate(p, duration_s=args.duration_s, time_step_s=args.time_step_s,
                    perturbation_m_s=args.perturbation_m_s, seed=args.seed,
-                   progress=_progress(not args.json))
+                   progress=progress, stop_at_onset=args.stop_at_onset)
+    if progress is not None:
+        progress.finish()
     if args.csv:
         write_record_csv(args.csv, res)
     out = {k: v for k, v in res.items() if k != "record"}
@@ -118,14 +130,22 @@ def run(args: argparse.Namespace) -> int:
     dom = res["dominant_frequency_hz"]
     rate = res["growth_rate_1_s"]
     cea = res["cea_instability_index"]
+    amp, stick, sep = (res[k] for k in ("amplitude_m_s2", "stick_fraction",
+                                        "separation_fraction"))
+    # None where nothing settled: a run stopped at its onset, or one that failed
+    onset = (f" (stopped at the onset, {res['nonlinear_onset_s']:.3g} s)"
+             if res.get("stopped_at_onset") else "")
+    settled = (f"no settled amplitude{onset}" if amp is None else
+               f"amplitude {amp:.3g} m/s^2 RMS ({res['amplitude_db']:+.1f} dB)")
+    shares = ("" if stick is None else
+              f", stick {100 * stick:.1f} %, separation {100 * sep:.1f} %")
     print(f"chatter {'yes' if res['chatter'] else 'no'}"
           f"{' (limit cycle)' if res['limit_cycle'] else ''}: dominant "
-          f"{'none' if dom is None else f'{dom:.2f} Hz'}, amplitude "
-          f"{res['amplitude_m_s2']:.3g} m/s^2 RMS ({res['amplitude_db']:+.1f} dB), growth "
+          f"{'none' if dom is None else f'{dom:.2f} Hz'}, {settled}, growth "
           f"{'n/a' if rate is None else f'{rate:+.3g} 1/s'} (CEA largest real part "
-          f"{'n/a' if cea is None else f'{cea:+.3g} 1/s'}), stick "
-          f"{100 * res['stick_fraction']:.1f} %, separation "
-          f"{100 * res['separation_fraction']:.1f} %", file=sys.stdout)
+          f"{'n/a' if cea is None else f'{cea:+.3g} 1/s'}){shares}", file=sys.stdout)
+    if res.get("failure"):
+        print(f"the run stopped early: {res['failure']}", file=sys.stdout)
     if args.csv:
         print(f"record written to {args.csv}")
     return 0
