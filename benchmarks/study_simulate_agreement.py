@@ -67,6 +67,18 @@ def compare_row(row: dict) -> dict:
         "nonlinear_onset_s": _float(row.get("nonlinear_onset_s")),
         "relative_error": None if rate is None or index == 0 else (rate - index) / abs(index),
     }
+    # the run integrates every root of the reduced model, also those above the CEA's band
+    whole = _float(row.get("cea_largest_real_part_1_s"))
+    out["whole_spectrum_largest_real_part_1_s"] = whole
+    out["whole_spectrum_largest_real_part_hz"] = _float(row.get("cea_largest_real_part_hz"))
+    out["unstable_above_band"] = int(row.get("cea_unstable_above_band") or 0)
+    step = _float(row.get("cea_step_growth_1_s"))
+    out["step_growth_1_s"] = step
+    out["step_growth_hz"] = _float(row.get("cea_step_growth_hz"))
+    out["relative_error_step_growth"] = (
+        None if rate is None or step is None or step == 0 else (rate - step) / abs(step))
+    out["relative_error_whole_spectrum"] = (
+        None if rate is None or whole is None or whole == 0 else (rate - whole) / abs(whole))
     fsim = row.get("dominant_frequency_full_band_hz")
     fsim = None if fsim is None or not math.isfinite(float(fsim)) else float(fsim)
     out["simulated_frequency_hz"] = fsim
@@ -100,6 +112,15 @@ def summarise(points: list[dict]) -> dict:
     cea_s = [p for p in points if not p["cea_unstable"] and p["grows"] is not None]
     err = np.array([p["relative_error"] for p in cea_u if p["relative_error"] is not None])
     chat = [p for p in points if p["chatter"] and "winning_root_hz" in p]
+    inband = [p for p in cea_u if not p["unstable_above_band"]]
+    above = [p for p in cea_u if p["unstable_above_band"]]
+    err_in = np.array([p["relative_error"] for p in inband if p["relative_error"] is not None])
+    err_whole = np.array([p["relative_error_whole_spectrum"] for p in cea_u
+                          if p["relative_error_whole_spectrum"] is not None])
+    err_step = np.array([p["relative_error_step_growth"] for p in cea_u
+                         if p["relative_error_step_growth"] is not None])
+    err_step_above = np.array([p["relative_error_step_growth"] for p in above
+                               if p["relative_error_step_growth"] is not None])
     return {
         "n_points": len(points),
         "cea_unstable": len(cea_u),
@@ -112,6 +133,21 @@ def summarise(points: list[dict]) -> dict:
         "growth_relative_error_p90": _pct(np.abs(err), 90),
         "growth_within_5_percent": float(np.mean(np.abs(err) <= 0.05)) if len(err) else None,
         "growth_bias_median": _pct(err, 50),
+        "with_unstable_roots_above_band": len(above),
+        "growth_relative_error_median_no_roots_above_band": _pct(np.abs(err_in), 50),
+        "growth_relative_error_p90_no_roots_above_band": _pct(np.abs(err_in), 90),
+        "growth_within_5_percent_no_roots_above_band":
+            float(np.mean(np.abs(err_in) <= 0.05)) if len(err_in) else None,
+        "growth_relative_error_median_step_growth": _pct(np.abs(err_step), 50),
+        "growth_relative_error_p90_step_growth": _pct(np.abs(err_step), 90),
+        "growth_within_5_percent_step_growth":
+            float(np.mean(np.abs(err_step) <= 0.05)) if len(err_step) else None,
+        "growth_relative_error_median_step_growth_roots_above_band":
+            _pct(np.abs(err_step_above), 50),
+        "growth_relative_error_median_whole_spectrum": _pct(np.abs(err_whole), 50),
+        "growth_relative_error_p90_whole_spectrum": _pct(np.abs(err_whole), 90),
+        "growth_within_5_percent_whole_spectrum":
+            float(np.mean(np.abs(err_whole) <= 0.05)) if len(err_whole) else None,
         "limit_cycles": len(chat),
         "winner_is_largest_real_part": sum(p["winner_is_largest_real_part"] for p in chat),
         "winner_is_nearest_unstable": sum(p.get("nearest_unstable_is_winner", False)

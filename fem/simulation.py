@@ -44,7 +44,12 @@ Outputs (:func:`simulate`; scalars JSON-ready, the record as arrays):
   ``20 log10(amplitude / QUIET_AMPLITUDE_M_S2)``, signed (< 0 quiet), the proposal target;
 * ``stick_fraction``, ``separation_fraction``: the weighted share of the contact points (by
   their quadrature weights) that stick or have lifted off, averaged over the settled window;
-* ``cea_*``: the CEA of the same projected model (the roots the run is compared with);
+* ``cea_*``: the CEA of the same projected model (the roots the run is compared with): in
+  the CEA's band (``cea_instability_index``, ``cea_mode_*``) and over the reduced model's whole
+  spectrum (``cea_largest_real_part_*``; ``cea_unstable_above_band`` and
+  ``cea_above_band_*``: unstable roots above the band, squeal-band lip roots on some designs,
+  which the run integrates and grows at too), and ``cea_step_growth_*``, the largest rate the
+  run's time step lets a linear run grow at (``_whole_spectrum``);
 * ``completed`` (False when the contact Newton failed, e.g. in a run blowing up from a
   sliding state that is itself statically unstable: the outputs then describe the history
   up to the failure, ``failure`` says where, and there is no ``amplitude_m_s2``);
@@ -120,6 +125,10 @@ QUIET_AMPLITUDE_M_S2 = 1.0
 
 #: Keys of the simulation accepted besides the FE model's (``fem.pipeline.ACCEPTED_KEYS``)
 #: by :func:`evaluate_simulated` (sweep tables): the run's settings.
+#: Upper frequency (Hz) of the whole-spectrum CEA of the reduced model (every root it has:
+#: its Ritz vectors reach about 1e5 Hz).
+WHOLE_SPECTRUM_HZ = 1e9
+
 SIMULATION_KEYS = ("duration_s", "time_step_s", "perturbation_m_s", "simulation_seed",
                    "stop_at_onset")
 
@@ -318,6 +327,35 @@ def analyse_history(th: TimeHistory, *, band_high_hz: float,
 # the public calls
 
 
+def _whole_spectrum(whole, band_high_hz: float, time_step_s: float) -> dict[str, Any]:
+    """The largest real part among all oscillatory roots of the reduced model and, apart,
+    among those above the CEA's band; and what the time step makes of them.
+
+    A root far above the step's resolution is damped away by the implicit midpoint map
+    (``z = (1 + lambda h/2) / (1 - lambda h/2)`` tends to -1), so the rate a linear run can
+    grow at is the largest ``ln|z| / h`` over the roots, ``cea_step_growth_1_s``: the CEA
+    prediction for the run, at the run's step (the friction and damping at the step's end
+    make the map differ a little for strongly damped roots; not for the growing ones)."""
+    lam = np.asarray(whole.eigenvalues)
+    f, r = np.asarray(whole.frequency_hz), np.asarray(whole.real_part)
+    above = (f > band_high_hz) & (r > 0)
+    i = int(np.argmax(r)) if len(r) else None
+    z = lam * (0.5 * time_step_s)
+    rate = np.log(np.abs((1.0 + z) / (1.0 - z))) / time_step_s if len(lam) else np.zeros(0)
+    j = int(np.argmax(rate)) if len(rate) else None
+    return {
+        "cea_step_growth_1_s": None if j is None else float(rate[j]),
+        "cea_step_growth_hz": None if j is None else float(f[j]),
+        "cea_largest_real_part_1_s": None if i is None else float(r[i]),
+        "cea_largest_real_part_hz": None if i is None else float(f[i]),
+        "cea_unstable_above_band": int(above.sum()),
+        "cea_above_band_largest_real_part_1_s": float(r[above].max()) if above.any()
+        else None,
+        "cea_above_band_largest_real_part_hz": float(f[above][np.argmax(r[above])])
+        if above.any() else None,
+    }
+
+
 def _check_settings(duration_s: float, time_step_s: float, perturbation_m_s: float,
                     seed: Any) -> int:
     if not (isinstance(duration_s, int | float) and math.isfinite(duration_s)
@@ -400,8 +438,13 @@ def simulate(
     basis = projection_basis(model)
     timings["real_modes_s"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    cm = complex_modes_reduced(*project_assembly(model.assembly, basis), basis,
-                               band_hz=op.band_hz, return_shapes=False)
+    projected = project_assembly(model.assembly, basis)
+    cm = complex_modes_reduced(*projected, basis, band_hz=op.band_hz, return_shapes=False)
+    # every oscillatory root of the same reduced model: the run integrates them all, and a
+    # root above the CEA's band (a squeal-band lip root, 0.5-1.3 kHz on some wide-neck
+    # designs) grows in the run as fast as its real part says
+    whole = complex_modes_reduced(*projected, basis, band_hz=(0.0, WHOLE_SPECTRUM_HZ),
+                                  return_shapes=False)
     timings["cea_s"] = time.perf_counter() - t0
     if time_step_s is None:
         f_top = max((float(f) for f, r in zip(cm.frequency_hz, cm.real_part, strict=True)
@@ -433,6 +476,7 @@ def simulate(
         "failure": th.failure,
         "stopped_at_onset": bool(th.stopped_at_onset),
         "cea_instability_index": cm.instability_index,
+        **_whole_spectrum(whole, op.band_hz[1], time_step_s),
         "cea_chatter_index": cm.summary()["chatter_index"],
         "cea_dominant_frequency_hz": cm.dominant_frequency_hz,
         "cea_mode_frequencies_hz": [float(f) for f in cm.frequency_hz],
@@ -455,7 +499,11 @@ def simulate(
 _SWEEP_OUTPUTS = ("chatter", "limit_cycle", "amplitude_m_s2", "amplitude_db", "growth_rate_1_s",
                   "stick_fraction", "separation_fraction", "energy_ratio", "nonlinear_onset_s",
                   "peak_magnitude_m_s2", "dominant_frequency_full_band_hz", "completed",
-                  "newton_iterations", "cea_instability_index", "stopped_at_onset")
+                  "newton_iterations", "cea_instability_index", "stopped_at_onset",
+                  "cea_largest_real_part_1_s", "cea_largest_real_part_hz",
+                  "cea_step_growth_1_s", "cea_step_growth_hz",
+                  "cea_unstable_above_band", "cea_above_band_largest_real_part_1_s",
+                  "cea_above_band_largest_real_part_hz")
 
 
 def evaluate_simulated(parameters: Mapping[str, Any] | None = None,
