@@ -67,18 +67,18 @@ def compare_row(row: dict) -> dict:
         "nonlinear_onset_s": _float(row.get("nonlinear_onset_s")),
         "relative_error": None if rate is None or index == 0 else (rate - index) / abs(index),
     }
-    # the run integrates every root of the reduced model, also those above the CEA's band
-    whole = _float(row.get("cea_largest_real_part_1_s"))
-    out["whole_spectrum_largest_real_part_1_s"] = whole
-    out["whole_spectrum_largest_real_part_hz"] = _float(row.get("cea_largest_real_part_hz"))
+    # the run integrates every root of the reduced model, also those above the CEA's band;
+    # what its step lets a linear run grow at is the CEA's prediction for it
     out["unstable_above_band"] = int(row.get("cea_unstable_above_band") or 0)
+    out["above_band_largest_real_part_1_s"] = _float(
+        row.get("cea_above_band_largest_real_part_1_s"))
+    out["above_band_largest_real_part_hz"] = _float(
+        row.get("cea_above_band_largest_real_part_hz"))
     step = _float(row.get("cea_step_growth_1_s"))
     out["step_growth_1_s"] = step
     out["step_growth_hz"] = _float(row.get("cea_step_growth_hz"))
     out["relative_error_step_growth"] = (
         None if rate is None or step is None or step == 0 else (rate - step) / abs(step))
-    out["relative_error_whole_spectrum"] = (
-        None if rate is None or whole is None or whole == 0 else (rate - whole) / abs(whole))
     fsim = row.get("dominant_frequency_full_band_hz")
     fsim = None if fsim is None or not math.isfinite(float(fsim)) else float(fsim)
     out["simulated_frequency_hz"] = fsim
@@ -115,8 +115,6 @@ def summarise(points: list[dict]) -> dict:
     inband = [p for p in cea_u if not p["unstable_above_band"]]
     above = [p for p in cea_u if p["unstable_above_band"]]
     err_in = np.array([p["relative_error"] for p in inband if p["relative_error"] is not None])
-    err_whole = np.array([p["relative_error_whole_spectrum"] for p in cea_u
-                          if p["relative_error_whole_spectrum"] is not None])
     err_step = np.array([p["relative_error_step_growth"] for p in cea_u
                          if p["relative_error_step_growth"] is not None])
     err_step_above = np.array([p["relative_error_step_growth"] for p in above
@@ -144,10 +142,6 @@ def summarise(points: list[dict]) -> dict:
             float(np.mean(np.abs(err_step) <= 0.05)) if len(err_step) else None,
         "growth_relative_error_median_step_growth_roots_above_band":
             _pct(np.abs(err_step_above), 50),
-        "growth_relative_error_median_whole_spectrum": _pct(np.abs(err_whole), 50),
-        "growth_relative_error_p90_whole_spectrum": _pct(np.abs(err_whole), 90),
-        "growth_within_5_percent_whole_spectrum":
-            float(np.mean(np.abs(err_whole) <= 0.05)) if len(err_whole) else None,
         "limit_cycles": len(chat),
         "winner_is_largest_real_part": sum(p["winner_is_largest_real_part"] for p in chat),
         "winner_is_nearest_unstable": sum(p.get("nearest_unstable_is_winner", False)

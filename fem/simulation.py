@@ -45,11 +45,10 @@ Outputs (:func:`simulate`; scalars JSON-ready, the record as arrays):
 * ``stick_fraction``, ``separation_fraction``: the weighted share of the contact points (by
   their quadrature weights) that stick or have lifted off, averaged over the settled window;
 * ``cea_*``: the CEA of the same projected model (the roots the run is compared with): in
-  the CEA's band (``cea_instability_index``, ``cea_mode_*``) and over the reduced model's whole
-  spectrum (``cea_largest_real_part_*``; ``cea_unstable_above_band`` and
-  ``cea_above_band_*``: unstable roots above the band, squeal-band lip roots on some designs,
-  which the run integrates and grows at too), and ``cea_step_growth_*``, the largest rate the
-  run's time step lets a linear run grow at (``_whole_spectrum``);
+  the CEA's band (``cea_instability_index``, ``cea_mode_*``); above it up to the projection's
+  cutoff (``cea_unstable_above_band``, ``cea_above_band_*``: squeal-band lip roots on some
+  designs, which the run integrates and grows at too); and ``cea_step_growth_*``, the largest
+  rate the run's time step lets a linear run grow at (``_whole_spectrum``);
 * ``completed`` (False when the contact Newton failed, e.g. in a run blowing up from a
   sliding state that is itself statically unstable: the outputs then describe the history
   up to the failure, ``failure`` says where, and there is no ``amplitude_m_s2``);
@@ -327,32 +326,31 @@ def analyse_history(th: TimeHistory, *, band_high_hz: float,
 # the public calls
 
 
-def _whole_spectrum(whole, band_high_hz: float, time_step_s: float) -> dict[str, Any]:
-    """The largest real part among all oscillatory roots of the reduced model and, apart,
-    among those above the CEA's band; and what the time step makes of them.
-
-    A root far above the step's resolution is damped away by the implicit midpoint map
-    (``z = (1 + lambda h/2) / (1 - lambda h/2)`` tends to -1), so the rate a linear run can
-    grow at is the largest ``ln|z| / h`` over the roots, ``cea_step_growth_1_s``: the CEA
-    prediction for the run, at the run's step (the friction and damping at the step's end
-    make the map differ a little for strongly damped roots; not for the growing ones)."""
+def _whole_spectrum(whole, band_high_hz: float, cutoff_hz: float,
+                    time_step_s: float) -> dict[str, Any]:
+    """What the run integrates besides the CEA's band: the unstable roots above the band up
+    to the projection's cutoff (``cea_unstable_above_band``, ``cea_above_band_*``: squeal-band
+    lip roots of 0.5-1.3 kHz on some wide-neck designs; above the cutoff the reduced model's
+    roots are the static vectors' and not converged: the contact penalty's own 10-100 kHz
+    roots), and the rate a linear run can grow at with the run's step,
+    ``cea_step_growth_*``: the largest ``ln|z| / h`` over every root, ``z = (1 + lambda h/2) /
+    (1 - lambda h/2)`` the implicit midpoint map, which damps away what the step does not
+    resolve (z tends to -1). That is the CEA's prediction for the run at its step (friction
+    and damping at the step's end make the map differ a little for strongly damped roots,
+    not for the growing ones)."""
     lam = np.asarray(whole.eigenvalues)
     f, r = np.asarray(whole.frequency_hz), np.asarray(whole.real_part)
-    above = (f > band_high_hz) & (r > 0)
-    i = int(np.argmax(r)) if len(r) else None
+    above = (f > band_high_hz) & (f <= cutoff_hz) & (r > 0)
     z = lam * (0.5 * time_step_s)
     rate = np.log(np.abs((1.0 + z) / (1.0 - z))) / time_step_s if len(lam) else np.zeros(0)
     j = int(np.argmax(rate)) if len(rate) else None
+    k = int(np.flatnonzero(above)[np.argmax(r[above])]) if above.any() else None
     return {
         "cea_step_growth_1_s": None if j is None else float(rate[j]),
         "cea_step_growth_hz": None if j is None else float(f[j]),
-        "cea_largest_real_part_1_s": None if i is None else float(r[i]),
-        "cea_largest_real_part_hz": None if i is None else float(f[i]),
         "cea_unstable_above_band": int(above.sum()),
-        "cea_above_band_largest_real_part_1_s": float(r[above].max()) if above.any()
-        else None,
-        "cea_above_band_largest_real_part_hz": float(f[above][np.argmax(r[above])])
-        if above.any() else None,
+        "cea_above_band_largest_real_part_1_s": None if k is None else float(r[k]),
+        "cea_above_band_largest_real_part_hz": None if k is None else float(f[k]),
     }
 
 
@@ -405,7 +403,7 @@ def simulate(
     ``nonlinear_onset_s`` as in the full run; the settled figures (amplitude, limit cycle,
     stick and lift-off shares) None; ``stopped_at_onset`` says whether it happened.
     """
-    from fem.cea import complex_modes_reduced
+    from fem.cea import complex_modes_reduced, projection_cutoff_hz
     from fem.pipeline import (
         build_wiper,
         project_assembly,
@@ -476,7 +474,8 @@ def simulate(
         "failure": th.failure,
         "stopped_at_onset": bool(th.stopped_at_onset),
         "cea_instability_index": cm.instability_index,
-        **_whole_spectrum(whole, op.band_hz[1], time_step_s),
+        **_whole_spectrum(whole, op.band_hz[1], projection_cutoff_hz(op.band_high_hz),
+                          time_step_s),
         "cea_chatter_index": cm.summary()["chatter_index"],
         "cea_dominant_frequency_hz": cm.dominant_frequency_hz,
         "cea_mode_frequencies_hz": [float(f) for f in cm.frequency_hz],
@@ -500,7 +499,6 @@ _SWEEP_OUTPUTS = ("chatter", "limit_cycle", "amplitude_m_s2", "amplitude_db", "g
                   "stick_fraction", "separation_fraction", "energy_ratio", "nonlinear_onset_s",
                   "peak_magnitude_m_s2", "dominant_frequency_full_band_hz", "completed",
                   "newton_iterations", "cea_instability_index", "stopped_at_onset",
-                  "cea_largest_real_part_1_s", "cea_largest_real_part_hz",
                   "cea_step_growth_1_s", "cea_step_growth_hz",
                   "cea_unstable_above_band", "cea_above_band_largest_real_part_1_s",
                   "cea_above_band_largest_real_part_hz")

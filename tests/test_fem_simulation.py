@@ -97,8 +97,9 @@ def test_simulate_returns_the_documented_keys_and_record():
                 "stick_fraction", "separation_fraction", "cea_instability_index",
                 "amplitude_db", "limit_cycle", "settings", "timings_s"):
         assert key in res
-    # the whole spectrum of the reduced model holds the band's roots and any above it
-    assert res["cea_largest_real_part_1_s"] >= res["cea_instability_index"]
+    # what the step lets grow: the band's largest root (20 steps per period: within 2 %)
+    # unless a root above the band outgrows it
+    assert res["cea_step_growth_1_s"] >= 0.98 * res["cea_instability_index"]
     above = res["cea_unstable_above_band"]
     assert (res["cea_above_band_largest_real_part_1_s"] is None) == (above == 0)
     rec = res["record"]
