@@ -42,6 +42,10 @@ def _list(v) -> list[float]:
     return [float(x) for x in (v or [])]
 
 
+def _float(v) -> float | None:
+    return None if v is None or not math.isfinite(float(v)) else float(v)
+
+
 def compare_row(row: dict) -> dict:
     """One design's CEA-versus-run figures (see the module docstring)."""
     f = np.array(_list(row["mode_frequencies_hz"]))
@@ -55,11 +59,26 @@ def compare_row(row: dict) -> dict:
         "cea_unstable": index > 0,
         "grows": None if rate is None else rate > 0,
         "chatter": bool(row["chatter"]),
-        "amplitude_m_s2": float(row["amplitude_m_s2"]),
-        "stick_fraction": float(row["stick_fraction"]),
-        "separation_fraction": float(row["separation_fraction"]),
+        # None where the run stopped at the end of its linear phase (--stop-at-onset)
+        "amplitude_m_s2": _float(row.get("amplitude_m_s2")),
+        "stick_fraction": _float(row.get("stick_fraction")),
+        "separation_fraction": _float(row.get("separation_fraction")),
+        "stopped_at_onset": bool(row.get("stopped_at_onset", False)),
+        "nonlinear_onset_s": _float(row.get("nonlinear_onset_s")),
         "relative_error": None if rate is None or index == 0 else (rate - index) / abs(index),
     }
+    # the run integrates every root of the reduced model, also those above the CEA's band;
+    # what its step lets a linear run grow at is the CEA's prediction for it
+    out["unstable_above_band"] = int(row.get("cea_unstable_above_band") or 0)
+    out["above_band_largest_real_part_1_s"] = _float(
+        row.get("cea_above_band_largest_real_part_1_s"))
+    out["above_band_largest_real_part_hz"] = _float(
+        row.get("cea_above_band_largest_real_part_hz"))
+    step = _float(row.get("cea_step_growth_1_s"))
+    out["step_growth_1_s"] = step
+    out["step_growth_hz"] = _float(row.get("cea_step_growth_hz"))
+    out["relative_error_step_growth"] = (
+        None if rate is None or step is None or step == 0 else (rate - step) / abs(step))
     fsim = row.get("dominant_frequency_full_band_hz")
     fsim = None if fsim is None or not math.isfinite(float(fsim)) else float(fsim)
     out["simulated_frequency_hz"] = fsim
@@ -93,6 +112,13 @@ def summarise(points: list[dict]) -> dict:
     cea_s = [p for p in points if not p["cea_unstable"] and p["grows"] is not None]
     err = np.array([p["relative_error"] for p in cea_u if p["relative_error"] is not None])
     chat = [p for p in points if p["chatter"] and "winning_root_hz" in p]
+    inband = [p for p in cea_u if not p["unstable_above_band"]]
+    above = [p for p in cea_u if p["unstable_above_band"]]
+    err_in = np.array([p["relative_error"] for p in inband if p["relative_error"] is not None])
+    err_step = np.array([p["relative_error_step_growth"] for p in cea_u
+                         if p["relative_error_step_growth"] is not None])
+    err_step_above = np.array([p["relative_error_step_growth"] for p in above
+                               if p["relative_error_step_growth"] is not None])
     return {
         "n_points": len(points),
         "cea_unstable": len(cea_u),
@@ -105,6 +131,17 @@ def summarise(points: list[dict]) -> dict:
         "growth_relative_error_p90": _pct(np.abs(err), 90),
         "growth_within_5_percent": float(np.mean(np.abs(err) <= 0.05)) if len(err) else None,
         "growth_bias_median": _pct(err, 50),
+        "with_unstable_roots_above_band": len(above),
+        "growth_relative_error_median_no_roots_above_band": _pct(np.abs(err_in), 50),
+        "growth_relative_error_p90_no_roots_above_band": _pct(np.abs(err_in), 90),
+        "growth_within_5_percent_no_roots_above_band":
+            float(np.mean(np.abs(err_in) <= 0.05)) if len(err_in) else None,
+        "growth_relative_error_median_step_growth": _pct(np.abs(err_step), 50),
+        "growth_relative_error_p90_step_growth": _pct(np.abs(err_step), 90),
+        "growth_within_5_percent_step_growth":
+            float(np.mean(np.abs(err_step) <= 0.05)) if len(err_step) else None,
+        "growth_relative_error_median_step_growth_roots_above_band":
+            _pct(np.abs(err_step_above), 50),
         "limit_cycles": len(chat),
         "winner_is_largest_real_part": sum(p["winner_is_largest_real_part"] for p in chat),
         "winner_is_nearest_unstable": sum(p.get("nearest_unstable_is_winner", False)
@@ -132,6 +169,10 @@ def main() -> None:
                     help="a point's wall-clock limit (the sweep runner's): the violently "
                          "unstable designs (real parts of 1e3 1/s) spend minutes in their "
                          "nonlinear phase; timed-out points are counted as such")
+    ap.add_argument("--stop-at-onset", action="store_true",
+                    help="end each run at its first stick or lift-off (fem.simulate's "
+                         "stop_at_onset): the growth rate is the full run's, the costly "
+                         "nonlinear phase is skipped; no settled amplitude")
     ap.add_argument("--summarise-only", action="store_true",
                     help="no evaluation: summarise the points the study folder holds (e.g. "
                          "of a sweep stopped part way; rerunning without it continues)")
@@ -148,6 +189,8 @@ def main() -> None:
              .with_fixed("holder_tilt_tolerance_deg", args.holder_tilt_tolerance_deg))
     if args.perturbation_m_s is not None:
         space = space.with_fixed("perturbation_m_s", args.perturbation_m_s)
+    if args.stop_at_onset:
+        space = space.with_fixed("stop_at_onset", True)
     design = doe.design_lhs(space, args.n, seed=args.seed)
     t0 = time.perf_counter()
     if args.summarise_only:
@@ -171,6 +214,8 @@ def main() -> None:
                     "n_trusted": len(trusted),
                     "n_trusted_incomplete_runs": incomplete,
                     "duration_s": args.duration_s, "perturbation_m_s": args.perturbation_m_s,
+                    "stop_at_onset": args.stop_at_onset,
+                    "stopped_at_onset": sum(p["stopped_at_onset"] for p in points),
                     "holder_tilt_tolerance_deg": args.holder_tilt_tolerance_deg,
                     "fidelity": args.fidelity, "wall_s_this_run": wall,
                     "median_time_simulate_s": float(ok["time_simulate_s"].median())})

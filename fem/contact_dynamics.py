@@ -228,6 +228,8 @@ class TimeHistory:
     timings_s: dict[str, float] = field(default_factory=dict)
     #: None, or why the run stopped early (the history ends at the failing step)
     failure: str | None = None
+    #: the run stopped at its first stick or lift-off (``integrate(stop_at_onset=True)``)
+    stopped_at_onset: bool = False
 
     @property
     def acceleration_time_s(self) -> np.ndarray:
@@ -534,25 +536,11 @@ class _JacobianSolver:
             parts.append(np.zeros((n_p,) + u.shape[1:]) + acc)
         return np.concatenate(parts)
 
-    def _sparse_DF(self, D: np.ndarray):
-        """``D_F`` (rows ``F``, all columns) as a sparse matrix: one product per use."""
-        import scipy.sparse as sp
-
-        n_p, nb = self.n_p, self.nb
-        rows, cols, vals = [], [], []
-        base = np.arange(n_p)
-        for r, i in enumerate(self.blocks):
-            for j in range(nb):
-                d = D[:, i, j]
-                if np.any(d):
-                    rows.append(r * n_p + base)
-                    cols.append(j * n_p + base)
-                    vals.append(d)
-        if not vals:  # no friction and every point in contact: D_F = 0
-            return sp.csr_matrix((len(self.F), nb * n_p))
-        return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows),
-                                                     np.concatenate(cols))),
-                             shape=(len(self.F), nb * n_p))
+    def _DF_times(self, D_sel: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """``D_F w`` for a full-length vector ``w``, with ``D_sel = D[:, blocks, :]``: per
+        point a small block product (a sparse matrix's construction and per-product overhead
+        cost more than this arithmetic; measured: 0.7 ms per direction to build it)."""
+        return np.einsum("pij,jp->ip", D_sel, w.reshape(self.nb, self.n_p)).reshape(-1)
 
     def _select(self, blocks: tuple[int, ...]) -> None:
         if blocks != self.blocks:
@@ -582,11 +570,11 @@ class _JacobianSolver:
             self._factorise(D)
             return r + self.HW_F @ getrs(*self.lu, b)[0]
         lu, HW_F = self.lu, self.HW_F
-        DF = self._sparse_DF(D)
+        D_sel = np.ascontiguousarray(D[:, list(self.blocks), :])
 
         def apply(u):  # C C_ref^-1 u, with C z = z - D_F (HW_F z) never formed
             z = getrs(*lu, u)[0]
-            return z - DF @ (HW_F @ z)
+            return z - self._DF_times(D_sel, HW_F @ z)
 
         u, its, ok = _gmres(apply, b, _GMRES_RTOL, _GMRES_MAX)
         self.gmres_iterations += its
@@ -729,6 +717,7 @@ def integrate(
     tolerance: float = 1e-6,
     progress: Callable[[int, int], None] | None = None,
     partial: bool = False,
+    stop_at_onset: bool = False,
 ) -> TimeHistory:
     """Integrate from ``(q0, v0)`` (perturbations from steady sliding) for ``n_steps``.
 
@@ -744,6 +733,11 @@ def integrate(
     (a run that blows up, e.g. from a sliding state that is itself statically unstable).
     A step gets at most ``_STEP_ITERATION_BUDGET`` Newton iterations over all its splits.
     ``progress(done, n_steps)``: called after every step (a progress display).
+    ``stop_at_onset``: end the run at the first step after which some contact point sticks
+    or has lifted off (the end of the linear phase; the history ends there,
+    ``stopped_at_onset`` set). What the linear phase says (its growth rate) is the same as in
+    the full run, bit for bit; the stick-slip and lift-off that follow are what costs (many
+    Newton iterations per step), so a study of growth rates need not pay for them.
     """
     import time
 
@@ -802,6 +796,7 @@ def integrate(
         return advance(level + 1, *state[:5], index, state[4])
 
     failure = None
+    stopped = False
     done = n_steps
     for step in range(n_steps):
         # predictor: the contact force extrapolated linearly from the last two steps
@@ -825,7 +820,10 @@ def integrate(
             raise ConvergenceError(f"the state became non-finite at step {step + 1}")
         if progress is not None:
             progress(step + 1, n_steps)
-    if failure is not None:  # the history up to the failing step
+        if stop_at_onset and (law.stick.any() or law.lifted.any()):
+            stopped, done = True, step + 1
+            break
+    if done < n_steps:  # the history up to the failing step, or to the onset
         disp, vel, en = disp[:done + 1], vel[:done + 1], en[:done + 1]
         stick, sep, acc = stick[:done + 1], sep[:done + 1], acc[:done]
     return TimeHistory(
@@ -834,7 +832,7 @@ def integrate(
         newton_iterations=sum(st.iterations for st in steppers.values()),
         factorisations=sum(st.factorisations for st in steppers.values()), state=(q, v),
         time_step_s=h, split_steps=splits,
-        timings_s={"integrate_s": time.perf_counter() - t_start},
+        timings_s={"integrate_s": time.perf_counter() - t_start}, stopped_at_onset=stopped,
     )
 
 

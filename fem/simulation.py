@@ -44,7 +44,11 @@ Outputs (:func:`simulate`; scalars JSON-ready, the record as arrays):
   ``20 log10(amplitude / QUIET_AMPLITUDE_M_S2)``, signed (< 0 quiet), the proposal target;
 * ``stick_fraction``, ``separation_fraction``: the weighted share of the contact points (by
   their quadrature weights) that stick or have lifted off, averaged over the settled window;
-* ``cea_*``: the CEA of the same projected model (the roots the run is compared with);
+* ``cea_*``: the CEA of the same projected model (the roots the run is compared with): in
+  the CEA's band (``cea_instability_index``, ``cea_mode_*``); above it up to the projection's
+  cutoff (``cea_unstable_above_band``, ``cea_above_band_*``: squeal-band lip roots on some
+  designs, which the run integrates and grows at too); and ``cea_step_growth_*``, the largest
+  rate the run's time step lets a linear run grow at (``_whole_spectrum``);
 * ``completed`` (False when the contact Newton failed, e.g. in a run blowing up from a
   sliding state that is itself statically unstable: the outputs then describe the history
   up to the failure, ``failure`` says where, and there is no ``amplitude_m_s2``);
@@ -120,7 +124,12 @@ QUIET_AMPLITUDE_M_S2 = 1.0
 
 #: Keys of the simulation accepted besides the FE model's (``fem.pipeline.ACCEPTED_KEYS``)
 #: by :func:`evaluate_simulated` (sweep tables): the run's settings.
-SIMULATION_KEYS = ("duration_s", "time_step_s", "perturbation_m_s", "simulation_seed")
+#: Upper frequency (Hz) of the whole-spectrum CEA of the reduced model (every root it has:
+#: its Ritz vectors reach about 1e5 Hz).
+WHOLE_SPECTRUM_HZ = 1e9
+
+SIMULATION_KEYS = ("duration_s", "time_step_s", "perturbation_m_s", "simulation_seed",
+                   "stop_at_onset")
 
 _AXES = ("x", "y", "z")
 _LIP_FACE = ("contact_direction: the time-domain simulation integrates the physical contact "
@@ -273,12 +282,26 @@ def analyse_history(th: TimeHistory, *, band_high_hz: float,
     rms = [math.sqrt(float(np.mean(np.sum(p * p, axis=1)))) for p in (a0[:half], a0[half:])]
     settled_energy = float(np.mean(th.energy[first:]))
     ratio = settled_energy / th.energy[0] if th.energy[0] > 0 else math.inf
+    peak = _peak(t_acc, acc, CHATTER_BAND_HZ)
+    peak_wide = _peak(t_acc, acc, (CHATTER_BAND_HZ[0], float(band_high_hz)))
+    if th.stopped_at_onset:  # a linear phase only: nothing has settled
+        return {
+            "chatter": bool(ratio >= CHATTER_ENERGY_RATIO), "limit_cycle": False,
+            "dominant_frequency_hz": None if peak is None else peak["peak_hz"],
+            "peak_sigma_hz": None if peak is None else peak["sigma_hz"],
+            "peak_magnitude_m_s2": None,
+            "dominant_frequency_full_band_hz": None if peak_wide is None
+            else peak_wide["peak_hz"],
+            "amplitude_m_s2": None, "amplitude_axes_m_s2": None, "amplitude_db": None,
+            "growth_rate_1_s": rate, "growth_fit_window_s": list(window),
+            "nonlinear_onset_s": float(th.time_s[-1]), "energy_ratio": float(ratio),
+            "stick_fraction": None, "separation_fraction": None,
+            "settled_window_s": None,
+        }
     stick = float(np.mean(th.stick_fraction[first + 1:]))
     separation = float(np.mean(th.separation_fraction[first + 1:]))
     limit_cycle = bool((stick > 0 or separation > 0) and max(rms) > 0
                        and abs(rms[1] - rms[0]) <= LIMIT_CYCLE_TOLERANCE * max(rms))
-    peak = _peak(t_acc, acc, CHATTER_BAND_HZ)
-    peak_wide = _peak(t_acc, acc, (CHATTER_BAND_HZ[0], float(band_high_hz)))
     return {
         "chatter": bool(ratio >= CHATTER_ENERGY_RATIO or limit_cycle),
         "limit_cycle": limit_cycle,
@@ -301,6 +324,34 @@ def analyse_history(th: TimeHistory, *, band_high_hz: float,
 
 # --------------------------------------------------------------------------------------------
 # the public calls
+
+
+def _whole_spectrum(whole, band_high_hz: float, cutoff_hz: float,
+                    time_step_s: float) -> dict[str, Any]:
+    """What the run integrates besides the CEA's band: the unstable roots above the band up
+    to the projection's cutoff (``cea_unstable_above_band``, ``cea_above_band_*``: squeal-band
+    lip roots of 0.5-1.3 kHz on some wide-neck designs; above the cutoff the reduced model's
+    roots are the static vectors' and not converged: the contact penalty's own 10-100 kHz
+    roots), and the rate a linear run can grow at with the run's step,
+    ``cea_step_growth_*``: the largest ``ln|z| / h`` over every root, ``z = (1 + lambda h/2) /
+    (1 - lambda h/2)`` the implicit midpoint map, which damps away what the step does not
+    resolve (z tends to -1). That is the CEA's prediction for the run at its step (friction
+    and damping at the step's end make the map differ a little for strongly damped roots,
+    not for the growing ones)."""
+    lam = np.asarray(whole.eigenvalues)
+    f, r = np.asarray(whole.frequency_hz), np.asarray(whole.real_part)
+    above = (f > band_high_hz) & (f <= cutoff_hz) & (r > 0)
+    z = lam * (0.5 * time_step_s)
+    rate = np.log(np.abs((1.0 + z) / (1.0 - z))) / time_step_s if len(lam) else np.zeros(0)
+    j = int(np.argmax(rate)) if len(rate) else None
+    k = int(np.flatnonzero(above)[np.argmax(r[above])]) if above.any() else None
+    return {
+        "cea_step_growth_1_s": None if j is None else float(rate[j]),
+        "cea_step_growth_hz": None if j is None else float(f[j]),
+        "cea_unstable_above_band": int(above.sum()),
+        "cea_above_band_largest_real_part_1_s": None if k is None else float(r[k]),
+        "cea_above_band_largest_real_part_hz": None if k is None else float(f[k]),
+    }
 
 
 def _check_settings(duration_s: float, time_step_s: float, perturbation_m_s: float,
@@ -333,6 +384,7 @@ def simulate(
     seed: int = 0,
     regularisation_m_s: float = REGULARISATION_M_S,
     progress: Callable[[int, int], None] | None = None,
+    stop_at_onset: bool = False,
     **kwargs: Any,
 ) -> dict[str, Any]:
     """Integrate the preloaded wiper from steady sliding plus a small perturbation.
@@ -345,9 +397,13 @@ def simulate(
     the same numbers. Bad input raises ``InvalidParameter`` naming the field.
     ``time_step_s`` None: ``STEPS_PER_PERIOD`` steps per period of the highest unstable CEA
     root, at most ``MAX_TIME_STEP_S``. ``progress(done, n_steps)`` is called after every
-    time step (a progress display).
+    time step (a progress display). ``stop_at_onset``: end the run at the first stick or
+    lift-off (``fem.contact_dynamics.integrate``): the growth rate, the growing response's
+    frequency (the Welch peak of the second half of the linear phase, when long enough) and
+    ``nonlinear_onset_s`` as in the full run; the settled figures (amplitude, limit cycle,
+    stick and lift-off shares) None; ``stopped_at_onset`` says whether it happened.
     """
-    from fem.cea import complex_modes_reduced
+    from fem.cea import complex_modes_reduced, projection_cutoff_hz
     from fem.pipeline import (
         build_wiper,
         project_assembly,
@@ -380,8 +436,13 @@ def simulate(
     basis = projection_basis(model)
     timings["real_modes_s"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    cm = complex_modes_reduced(*project_assembly(model.assembly, basis), basis,
-                               band_hz=op.band_hz, return_shapes=False)
+    projected = project_assembly(model.assembly, basis)
+    cm = complex_modes_reduced(*projected, basis, band_hz=op.band_hz, return_shapes=False)
+    # every oscillatory root of the same reduced model: the run integrates them all, and a
+    # root above the CEA's band (a squeal-band lip root, 0.5-1.3 kHz on some wide-neck
+    # designs) grows in the run as fast as its real part says
+    whole = complex_modes_reduced(*projected, basis, band_hz=(0.0, WHOLE_SPECTRUM_HZ),
+                                  return_shapes=False)
     timings["cea_s"] = time.perf_counter() - t0
     if time_step_s is None:
         f_top = max((float(f) for f, r in zip(cm.frequency_hz, cm.real_part, strict=True)
@@ -395,7 +456,8 @@ def simulate(
     timings["system_s"] = time.perf_counter() - t0
     th = integrate(system, np.zeros(system.n_dofs), v0, time_step_s=time_step_s,
                    n_steps=n_steps, output_rows=yoke, progress=progress,
-                   tolerance=NEWTON_TOLERANCE, partial=True)
+                   tolerance=NEWTON_TOLERANCE, partial=True,
+                   stop_at_onset=bool(stop_at_onset))
     timings["integrate_s"] = th.timings_s["integrate_s"]
     out: dict[str, Any] = {
         "parameters": {**design.to_dict(), **op.to_dict(), "fidelity": fidelity,
@@ -403,13 +465,17 @@ def simulate(
         "settings": {"duration_s": float(duration_s), "time_step_s": float(time_step_s),
                      "perturbation_m_s": float(perturbation_m_s), "seed": int(seed),
                      "regularisation_m_s": float(regularisation_m_s), "n_steps": n_steps,
+                     "stop_at_onset": bool(stop_at_onset),
                      "n_coordinates": int(system.n_dofs),
                      "n_contact_points": int(system.contacts.n_points),
                      "transverse_friction": system.contacts.axial is not None},
         **analyse_history(th, band_high_hz=op.band_high_hz),
         "completed": th.failure is None,
         "failure": th.failure,
+        "stopped_at_onset": bool(th.stopped_at_onset),
         "cea_instability_index": cm.instability_index,
+        **_whole_spectrum(whole, op.band_hz[1], projection_cutoff_hz(op.band_high_hz),
+                          time_step_s),
         "cea_chatter_index": cm.summary()["chatter_index"],
         "cea_dominant_frequency_hz": cm.dominant_frequency_hz,
         "cea_mode_frequencies_hz": [float(f) for f in cm.frequency_hz],
@@ -432,7 +498,10 @@ def simulate(
 _SWEEP_OUTPUTS = ("chatter", "limit_cycle", "amplitude_m_s2", "amplitude_db", "growth_rate_1_s",
                   "stick_fraction", "separation_fraction", "energy_ratio", "nonlinear_onset_s",
                   "peak_magnitude_m_s2", "dominant_frequency_full_band_hz", "completed",
-                  "newton_iterations", "cea_instability_index")
+                  "newton_iterations", "cea_instability_index", "stopped_at_onset",
+                  "cea_step_growth_1_s", "cea_step_growth_hz",
+                  "cea_unstable_above_band", "cea_above_band_largest_real_part_1_s",
+                  "cea_above_band_largest_real_part_hz")
 
 
 def evaluate_simulated(parameters: Mapping[str, Any] | None = None,
@@ -440,7 +509,7 @@ def evaluate_simulated(parameters: Mapping[str, Any] | None = None,
     """The sweep runner's call with the simulation: ``fem.evaluate``'s record plus the run.
 
     Accepts the names of ``fem.evaluate`` and :data:`SIMULATION_KEYS` (``duration_s``,
-    ``time_step_s``, ``perturbation_m_s``, ``simulation_seed``; defaults as
+    ``time_step_s``, ``perturbation_m_s``, ``simulation_seed``, ``stop_at_onset``; defaults as
     :func:`simulate`). Adds ``chatter``, ``amplitude_m_s2``, ``amplitude_db``,
     ``growth_rate_1_s``, ``stick_fraction``, ``separation_fraction`` and the other scalars
     of :func:`simulate`, with ``simulated_frequency_hz`` for the simulation's dominant
@@ -482,6 +551,7 @@ _SIMULATION_RANGES = {
     "time_step_s": (1e-6, 2e-3),
     "perturbation_m_s": (1e-9, 0.1),
     "simulation_seed": (0, 2**31 - 1),
+    "stop_at_onset": (True, False),
 }
 
 evaluate_simulated.parameter_ranges = _parameter_ranges()  # type: ignore[attr-defined]
