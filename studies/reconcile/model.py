@@ -33,14 +33,29 @@ It returns a DataFrame with the same index and, per row:
     with the nearest of these, not with the least stable one);
 ``mode_frequencies_hz``
     tuple of every mode frequency in the band (used to pair a peak the model calls stable);
+``mode_real_parts``
+    tuple of the real parts (1/s) of those modes, aligned with ``mode_frequencies_hz``: with
+    it a peak pairs with the mode at its frequency whose stability agrees best
+    (:mod:`studies.reconcile._likelihood`);
+``mode_frequency_errors_hz``, ``mode_real_part_errors_per_s``, ``instability_error_per_s``
+    an emulator's estimated error of each mode's frequency and real part and of the
+    instability index (0 where exact); the likelihood adds them to the measurement's
+    uncertainty;
 ``least_stable_frequency_hz``
     frequency of the least stable mode, stable or not (used to simulate data);
 ``frequency_hz``
     modal-test rows: frequency of the requested component mode (NaN on other rows, or when
     the model does not know the component).
 
-Only the first two columns and ``frequency_hz`` are required; the tuple columns and
-``least_stable_frequency_hz`` are optional and improve pairing and simulation when present.
+Only the first two columns and ``frequency_hz`` are required; the tuple columns, the errors
+and ``least_stable_frequency_hz`` are optional and improve pairing and simulation when
+present.
+
+Optional members the workflow uses when a model has them: ``refine(data, fits) -> int``
+(an emulator adds grid nodes where its estimated error is large at the fitted points and
+returns how many FE runs it made; the workflow then clears its cache and decides again),
+``direct_predict(conditions, params, effects)`` (the exact model behind an emulator, used to
+confirm the final fit), ``expensive_conditions`` (a new operating condition costs FE runs).
 """
 
 from __future__ import annotations
@@ -91,6 +106,7 @@ def empty_prediction(n: int) -> dict[str, Any]:
         "instability_index": np.full(n, np.nan),
         "unstable_frequencies_hz": [()] * n,
         "mode_frequencies_hz": [()] * n,
+        "mode_real_parts": [()] * n,
         "least_stable_frequency_hz": np.full(n, np.nan),
         "frequency_hz": np.full(n, np.nan),
     }
@@ -257,6 +273,11 @@ class CachedModel:
         if len(self._cache) > self.maxsize:
             self._cache.popitem(last=False)
         return result.copy()
+
+    def clear(self) -> None:
+        """Forget every memoised prediction (after the wrapped model changed, e.g. an emulator
+        refined its grid)."""
+        self._cache.clear()
 
     def _key_of(self, conditions: pd.DataFrame) -> int:
         """Content hash of a table, memoised per table object: the workflow passes the same

@@ -447,6 +447,7 @@ class ToyWiperModel:
             band = b_sorted[j]
             f_j = f_sorted[j, band].tolist()
             cols["mode_frequencies_hz"][i] = tuple(f_j)
+            cols["mode_real_parts"][i] = tuple(r_sorted[j, band].tolist())
             cols["unstable_frequencies_hz"][i] = tuple(
                 f for f, r in zip(f_j, r_sorted[j, band].tolist(), strict=True) if r > 0
             )
