@@ -241,14 +241,19 @@ def test_emulator_reconciles_data_from_the_direct_evaluator_and_names_the_effect
         + [{"design": "baseline", "kind": "modal_test", "component": "rubber_blade", "mode": 1}])
     data = synthesize(direct, conditions, {"stiff": 0.6},
                       params={"friction_dry": 1.1, "friction_wet": 0.7}, noise_hz=0.1, seed=1)
-    em = emulator(n_friction=5, n_strength=4)
+    em = emulator(fe, n_friction=5, n_strength=4)
     result = reconcile(data, em, options=ReconcileOptions(seed=0))
     assert result["verdict"] == "named" and result["effect"] == "stiff"
     assert result["timings_s"]["n_fe_runs"] == em.stats()["n_fe_runs"] > 0
-    assert result["gap_after"]["rmse_hz"] < result["gap_before"]["rmse_hz"]
+    # the final fit is confirmed by the direct evaluator, and gap_after is the direct one
+    confirmation = result["confirmation"]
+    assert confirmation["confirmed"] and result["gap_after"]["source"] == "direct"
+    assert em.stats()["n_direct_runs"] > 0
+    assert result["gap_after"]["heldout_deviance_per_n"] < 0.5 * result["gap_before"][
+        "heldout_deviance_per_n"]
 
 
-@pytest.mark.parametrize("kw", [{"n_friction": 1}, {"n_friction": 10}, {"n_strength": 1},
+@pytest.mark.parametrize("kw", [{"n_friction": 2}, {"n_friction": 10}, {"n_strength": 2},
                                 {"n_strength": 2.5}])
 def test_grid_sizes_out_of_range_are_refused(kw):
     with pytest.raises(InvalidParameter, match="expected an integer"):
@@ -300,3 +305,189 @@ def test_fe_emulator_against_direct_fe_off_grid(tmp_path):
               f"{[round(e, 3) for e in errs]} Hz at {[round(f, 1) for f in f_true]} Hz, "
               f"|d instability| {err_rate:.3f} 1/s (FE {index:.2f})")
         assert max(errs) < 3.0 and err_rate < 5.0
+
+
+# --------------------------------------------------------------------------------------------
+# tracking by shape, the error estimate, refinement, direct runs, progress
+
+
+def crossing_record(p, signatures=True):
+    """Two modes whose frequencies cross at mu = 0.5 (linear in mu, so that PCHIP along a
+    correctly tracked mode is exact); mode A unstable, mode B stable; shapes orthogonal."""
+    mu = p["friction_coefficient"]
+    modes = [(30.0 + 20.0 * mu, 3.0, [1.0, 0.1 * mu, 0.0]),   # A
+             (50.0 - 20.0 * mu, -2.0, [0.0, 1.0, 0.2])]       # B
+    modes.sort()
+    rec = {"instability_index": 3.0, "mode_frequencies_hz": [m[0] for m in modes],
+           "mode_real_parts": [m[1] for m in modes], "unstable_frequencies_hz": [],
+           "dominant_frequency_hz": None, "least_stable_frequency_hz": None}
+    if signatures:
+        rec["mode_signatures"] = [[m[2], [0.0, 0.0, 0.0]] for m in modes]
+    return rec
+
+
+def test_modes_are_tracked_by_shape_across_a_crossing_between_two_nodes():
+    table = pd.DataFrame({"glass": ["wet"], "speed_rad_s": [1.8], "arm_force_n": [10.0],
+                          "friction_coefficient": [np.nan], "kind": ["operating"]})
+    mu = 0.3  # between the nodes 0.05 and 0.525: mode A at 36 Hz, unstable (+3 1/s)
+    by_shape = FEEmulator(crossing_record, n_friction=3).predict(table, {"friction_wet": mu}, {})
+    f = np.array(by_shape["mode_frequencies_hz"].iloc[0])
+    r = np.array(by_shape["mode_real_parts"].iloc[0])
+    assert f == pytest.approx([36.0, 44.0], abs=1e-9)
+    assert r == pytest.approx([3.0, -2.0], abs=1e-9)
+    assert by_shape["unstable_frequencies_hz"].iloc[0] == (pytest.approx(36.0),)
+    # by nearest eigenvalue the two swap at the crossing (31 -> 39.5 Hz is nearer than
+    # 31 -> 40.5 Hz): the unstable mode's growth rate is interpolated towards the stable one's
+    by_value = FEEmulator(lambda p: crossing_record(p, signatures=False), n_friction=3)
+    r_value = np.array(by_value.predict(table, {"friction_wet": mu}, {})[
+        "mode_real_parts"].iloc[0])
+    assert np.max(r_value) < 2.5
+
+
+def smooth_record(p):
+    """One mode, curved in friction and in strength (so a coarse grid has a visible error)."""
+    mu = p["friction_coefficient"]
+    s = p.get("effects", {}).get("stiff", 0.0)
+    f = 40.0 + 6.0 * math.sin(3.0 * mu) + 3.0 * s**2 * (1 + mu)
+    r = 4.0 * math.cos(2.0 * mu) - 3.0 + 2.0 * s
+    return {"instability_index": r, "mode_frequencies_hz": [f], "mode_real_parts": [r],
+            "unstable_frequencies_hz": [f] if r > 0 else [], "dominant_frequency_hz": None,
+            "least_stable_frequency_hz": f}
+
+
+def test_the_error_estimate_is_zero_at_nodes_and_bounds_the_actual_error_between_them():
+    em = FEEmulator(smooth_record, effects={"stiff": EFFECTS["stiff"]}, n_friction=4,
+                    n_strength=3)
+    table = pd.DataFrame({"glass": ["wet"], "speed_rad_s": [1.8], "arm_force_n": [10.0],
+                          "friction_coefficient": [np.nan], "kind": ["operating"]})
+    at_node = em.predict(table, {"friction_wet": float(np.linspace(0.05, 1.0, 4)[1])},
+                         {"stiff": 0.5})
+    assert at_node["mode_frequency_errors_hz"].iloc[0] == (0.0,)
+    for mu in (0.12, 0.3, 0.45, 0.66, 0.9):
+        for s in (0.0, 0.2, 0.7):
+            p = em.predict(table, {"friction_wet": mu}, {"stiff": s})
+            want = smooth_record({"friction_coefficient": mu, "effects": {"stiff": s}})
+            err_f = abs(p["mode_frequencies_hz"].iloc[0][0] - want["mode_frequencies_hz"][0])
+            err_r = abs(p["mode_real_parts"].iloc[0][0] - want["mode_real_parts"][0])
+            assert err_f <= p["mode_frequency_errors_hz"].iloc[0][0] + 1e-9
+            assert err_r <= p["mode_real_part_errors_per_s"].iloc[0][0] + 1e-9
+            assert p["instability_error_per_s"].iloc[0] == p["mode_real_part_errors_per_s"].iloc[
+                0][0]
+
+
+def test_refinement_bisects_where_the_fit_is_and_shrinks_the_error_there():
+    fe_calls = []
+
+    def evaluate(p):
+        fe_calls.append(p)
+        return smooth_record(p)
+
+    em = FEEmulator(evaluate, effects={"stiff": EFFECTS["stiff"]}, n_friction=3,
+                    n_strength=3, tolerance_hz=0.01, tolerance_per_s=0.02,
+                    max_friction_nodes=9, max_strength_nodes=5)
+    row = {"glass": "wet", "speed_rad_s": 1.8, "arm_force_n": 10.0,
+           "friction_coefficient": np.nan, "kind": "operating"}
+    table = pd.DataFrame([row])
+
+    class Fit:
+        params = {"friction_wet": 0.4}
+        strengths = {"stiff": 0.3}
+
+    em.predict(table, Fit.params, Fit.strengths)
+    before = em.error_at(row, Fit.params, Fit.strengths)
+    grid_before = em.grid(row)
+    n0 = len(fe_calls)
+    made = em.refine(table, [Fit])
+    assert made == len(fe_calls) - n0 > 0
+    grid = em.grid(row)
+    assert len(grid["friction"]) > len(grid_before["friction"])
+    assert len(grid["effects"]["stiff"]["strength"]) > 3
+    after = em.error_at(row, Fit.params, Fit.strengths)
+    assert sum(v[0] for v in after.values()) < sum(v[0] for v in before.values())
+    for _ in range(6):  # until the tolerance or the node limits stop it
+        if em.refine(table, [Fit]) == 0:
+            break
+    assert em.refine(table, [Fit]) == 0
+    grid = em.grid(row)
+    assert len(grid["friction"]) <= 9 and len(grid["effects"]["stiff"]["strength"]) <= 5
+    want = smooth_record({"friction_coefficient": 0.4, "effects": {"stiff": 0.3}})
+    got = em.predict(table, Fit.params, Fit.strengths)
+    assert abs(got["mode_frequencies_hz"].iloc[0][0] - want["mode_frequencies_hz"][0]) < 0.05
+    # nothing to do where the estimate is below the tolerance
+    loose = FEEmulator(evaluate, effects={"stiff": EFFECTS["stiff"]}, n_friction=3,
+                       n_strength=3, tolerance_hz=100.0, tolerance_per_s=100.0)
+    loose.predict(table, Fit.params, Fit.strengths)
+    assert loose.refine(table, [Fit]) == 0
+
+
+def test_direct_predictions_are_the_evaluator_at_the_point_and_cached(tmp_path):
+    fe = FakeFE()
+    em = emulator(fe, cache_dir=tmp_path)
+    table = rows()
+    p = em.direct_predict(table, {"friction_wet": 0.37, "friction_dry": 0.8}, {"stiff": 0.25})
+    for i, row in table.iterrows():
+        mu = 0.37 if row["glass"] == "wet" else 0.8
+        f, r = fake_modes(fe_point(row, mu, {"stiff": 0.25}))
+        assert p["mode_frequencies_hz"].iloc[i] == tuple(sorted(f))
+        assert p["instability_index"].iloc[i] == max(r)
+    n = len(fe.calls)
+    assert n == 3 and em.stats()["n_direct_runs"] == 3
+    em.direct_predict(table, {"friction_wet": 0.37, "friction_dry": 0.8}, {"stiff": 0.25})
+    assert len(fe.calls) == n
+    fe2 = FakeFE()  # a new emulator reads them from the disk cache
+    emulator(fe2, cache_dir=tmp_path).direct_predict(
+        table, {"friction_wet": 0.37, "friction_dry": 0.8}, {"stiff": 0.25})
+    assert fe2.calls == []
+
+
+def test_fe_progress_is_written_to_stderr(capsys):
+    em = emulator(progress=True)
+    em.predict(rows(), {}, {})
+    err = capsys.readouterr().err
+    assert "FE records (grid): 12/12" in err and "ETA" in err
+    quiet = emulator()
+    quiet.predict(rows(), {}, {})
+    assert capsys.readouterr().err == ""
+
+
+def test_the_signatures_share_coordinates_across_preloads():
+    """The rigid section fields, the frame and the glass: the same degrees of freedom and
+    the same mass at two frictions (so that the MAC of two nodes' shapes is meaningful)."""
+    from fem.pipeline import build_wiper, split_parameters
+    from studies.reconcile.fe_signatures import signature_dofs
+
+    out = []
+    for mu in (0.3, 1.0):
+        design, op, fidelity, _ = split_parameters({"fidelity": "coarse", "glass": "wet",
+                                                    "friction_coefficient": mu})
+        model = build_wiper(design, op, fidelity, reuse_preload=True)
+        dofs, weight = signature_dofs(model)
+        out.append((dofs, weight, model.blade.basis.Phi[:, :6]))
+    np.testing.assert_array_equal(out[0][0], out[1][0])
+    np.testing.assert_array_equal(out[0][1], out[1][1])
+    np.testing.assert_allclose(out[0][2], out[1][2], rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["sin", "exp", "sqrt", "quadratic", "tanh"])
+@pytest.mark.parametrize("n", [3, 4, 5, 9, 17])
+def test_the_interval_error_estimate_bounds_pchip_on_smooth_functions(name, n):
+    """Verification of the estimator: leave-one-node-out errors, scaled, times 4u(1-u),
+    against the actual error of PCHIP through the nodes (scipy's, the reference)."""
+    from scipy.interpolate import PchipInterpolator
+
+    from studies.reconcile.emulator import interval_errors
+
+    f = {"sin": lambda x: np.sin(3 * x) + x**2, "exp": lambda x: np.exp(2 * x),
+         "sqrt": lambda x: np.sqrt(x + 0.1), "quadratic": lambda x: (x - 0.3) ** 2,
+         "tanh": lambda x: np.tanh(8 * (x - 0.5))}[name]
+    x = np.linspace(0.0, 1.0, n)
+    est = interval_errors(x, f(x))
+    exact = PchipInterpolator(x, f(x))
+    for k in range(n - 1):
+        u = np.linspace(0.0, 1.0, 41)[1:-1]
+        t = x[k] + u * (x[k + 1] - x[k])
+        actual = np.abs(exact(t) - f(t))
+        if n == 3 and name == "tanh":  # odd about the middle node: its LOO error is 0
+            assert est[k] == 0.0
+            continue
+        assert np.all(actual <= 4 * u * (1 - u) * est[k] + 1e-12)

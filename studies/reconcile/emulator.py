@@ -1,41 +1,70 @@
-"""An FE emulator as a reconciliation model: FE records on small per-condition grids, interpolated.
+"""An FE emulator as a reconciliation model: FE records on adaptive per-condition grids.
 
-Why: the workflow needs thousands of predictions (calibration, five candidate refits,
-held-out folds, bootstrap) and one coarse FE evaluation takes seconds. The complex modes of
+Why: the workflow needs thousands of predictions (calibration, candidate refits, pairs,
+held-out folds, profiles) and one coarse FE evaluation takes seconds. The complex modes of
 one operating condition depend smoothly on the two things the workflow varies there: the
-calibrated friction coefficient and the strength of one candidate effect. So, per distinct
-operating condition (geometry, glass, speed, arm force), the FE evaluator runs once on
+calibrated friction coefficient and the strength of a candidate effect. So, per distinct
+operating condition (geometry, glass, speed, arm force), the FE evaluator runs on
 
-* the **base column**: ``n_friction`` friction nodes spanning the bounds of the calibration
-  parameter that acts on the row (``friction_dry`` or ``friction_wet``; one node at the
-  row's value when its friction is known), no effect;
-* one **strength grid per effect**: the same friction nodes x ``n_strength`` strengths
-  ``0 .. max_strength`` (the s = 0 nodes are the base column, shared). An effect whose
-  record at full strength equals the base record (to 1e-9) is *inactive* at that condition
-  (``water_film`` on dry glass) and its grid is not run.
+* the **base column**: friction nodes spanning the bounds of the calibration parameter that
+  acts on the row (``friction_dry`` or ``friction_wet``; one node at the row's value when
+  its friction is known), no effect; ``n_friction`` evenly spaced to start with;
+* one **strength grid per effect**: friction nodes (a subset of the base column's) x
+  strengths ``0 .. max_strength`` (``n_strength`` to start with; the s = 0 nodes are the
+  base column). An effect whose record at full strength equals the base record (to 1e-9)
+  is *inactive* at that condition (``water_film`` on dry glass) and its grid is not run.
 
-Each record's complex modes (``mode_frequencies_hz``, ``mode_real_parts``) are *tracked*
-across the grid (nearest complex eigenvalue, Hungarian assignment, node to node outward
-from the middle friction node and from strength 0), and each tracked mode's frequency and
-real part is interpolated: monotone cubic (PCHIP) along each axis, tensor product, falling
-back to linear next to a node where the mode is missing (a mode absent at either end of an
-interval is absent inside it). At a grid node the FE record's own modes are used, so
-strength 0 at a friction node is the FE record exactly. The prediction reads the modes of
-the **chatter band** ``band_hz`` (default 0-100 Hz, the band in which the rig's peaks are
-read, :func:`studies.reconcile.measurements.peak_from_record`): the FE record's 0-500 Hz
-band also holds modes at 300-400 Hz that the Stribeck effect drives to growth rates of
-10^3 1/s, which no measured peak of this rig can be. Two effects at once (a later round, after an
-effect is named) are an **approximation**: each tracked mode is the base plus the sum of
-the one-effect changes (a mode only one effect creates is dropped); checked against direct
-FE at one point in the benchmark (docs/benchmarks.md).
+**Modes tracked by shape.** Each record's complex modes are assigned to tracks node to node
+(outward from the middle friction node, and along strength from 0) by the modal assurance
+criterion of their shape signatures (:mod:`studies.reconcile.fe_signatures`; Hungarian
+assignment on ``1 - MAC``, a pair with MAC below 0.5 never matched, frequencies never more
+than max(5 Hz, 50 %) apart), falling back to the nearest complex eigenvalue for modes
+without a signature. Two modes that cross in frequency between two nodes keep their
+identity.
 
-FE runs go through an injected ``map`` (serial, joblib, dask) in batches of one condition
-and friction node (so the preload, reused with ``reuse_preload``, is solved once per batch
-for the effects that act after it), and every record is cached on disk atomically as it is
-made (``cache_dir``; key = every input of the evaluation and the evaluator's identity, for
-``fem.evaluate`` a hash of the ``fem`` sources), so an interrupted build resumes.
-Grids are built lazily: a condition's base column on its first prediction, an effect's grid
-on the first prediction with that effect non-zero.
+**Interpolation.** Each track's frequency and real part: monotone cubic (PCHIP) along
+friction on the base column; an effect's change from the base (``record - base`` at its
+nodes, zero at strength 0) PCHIP along friction, then along strength, added to the base
+interpolated at the same friction. At a grid node the FE record itself is returned (strength
+0 at a friction node is the FE record exactly), and strength -> 0 tends to the base
+continuously. In an interval where a track is present at one end only, it is present on the
+half nearer that end, with a large error (below). Two effects at once (pairs, and a second
+round after a first effect is named) add the two one-effect changes: an **approximation**,
+checked by the final confirmation against direct FE.
+
+**The emulator's own error.** Along each axis, the leave-one-node-out error of every
+interior node (the node's value against the interpolant of the others) estimates the error
+of the adjacent intervals: an interval's estimate is :data:`LOO_SAFETY` (1.5) times the
+largest such error of its end nodes and their neighbours, times ``4 u (1 - u)`` at local
+coordinate ``u`` (zero at the nodes). On smooth test functions (sines, exponentials, square
+roots, tanh steps, 3-17 nodes) the actual PCHIP error reached at most 1.15 times the
+unscaled estimate, hence the factor; near a kink (a mode coupling's onset) it can be
+exceeded, which the final confirmation by direct FE guards against. Friction, the effect's change along friction and along
+strength add up. A track missing at one end of an interval gets :data:`MISSING_ERROR_HZ`
+(or 5 % of its frequency) and :data:`MISSING_ERROR_PER_S`. The predictions carry the errors
+(``mode_frequency_errors_hz``, ``mode_real_part_errors_per_s``, ``instability_error_per_s``)
+and the likelihood adds them to the measurement's uncertainty: a coarse grid widens the
+evidence instead of shifting it.
+
+**Adaptive refinement, where the decision is made.** :meth:`FEEmulator.refine` takes the
+workflow's fitted points (base fit, every candidate's fit) and bisects the base interval,
+the effect's friction interval or its strength interval that holds each point wherever the
+estimated error of a chatter-band mode there exceeds ``tolerance_hz`` or
+``tolerance_per_s``, up to ``max_friction_nodes`` / ``max_strength_nodes`` per axis; the
+workflow then decides again. :meth:`FEEmulator.direct_predict` is the exact model behind the
+emulator (one FE run per condition), used to confirm the final fit.
+
+The prediction reads the modes of the **chatter band** ``band_hz`` (default 0-100 Hz, the
+band in which the rig's peaks are read): the FE record's 0-500 Hz band also holds modes at
+300-400 Hz that the Stribeck effect drives to growth rates of 10^3 1/s.
+
+FE runs go through an injected ``map`` (serial, joblib, dask; results may come in any
+order) in batches of one condition and friction node (so the preload, reused with
+``reuse_preload``, is solved once per batch for the effects that act after it), with
+progress (records done / total, rate, ETA) on stderr when ``progress`` is set, and every
+record is cached on disk atomically as it is made (``cache_dir``; key = every input of the
+evaluation and the evaluator's identity, for ``fem.evaluate`` a hash of the ``fem``
+sources), so an interrupted build resumes.
 """
 
 from __future__ import annotations
@@ -45,7 +74,7 @@ import json
 import logging
 import math
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -80,10 +109,20 @@ __all__ = [
 
 Record = Mapping[str, Any]
 
-#: Accepted grid sizes (friction nodes, strength nodes including 0).
-GRID_LIMITS = {"n_friction": (2, 9), "n_strength": (2, 7)}
+#: Accepted initial grid sizes (friction nodes, strength nodes including 0): at least three,
+#: so that every axis has a leave-one-node-out error from the start.
+GRID_LIMITS = {"n_friction": (3, 9), "n_strength": (3, 7)}
 #: Records of an inactive effect equal the base record to this relative tolerance.
 _SAME_RTOL = 1e-9
+#: Two modes are the same track only if the MAC of their signatures is at least this.
+MIN_TRACKING_MAC = 0.5
+#: Error of a track in an interval where it is missing at one end (frequency: the larger of
+#: this and 5 % of the frequency; real part).
+MISSING_ERROR_HZ = 1.0
+MISSING_ERROR_PER_S = 5.0
+#: Safety factor on the leave-one-node-out estimate of an interval's error (on smooth test
+#: functions the actual PCHIP error reached 1.15 times the unscaled estimate, docstring).
+LOO_SAFETY = 1.5
 
 
 def check_band(band_hz) -> tuple[float, float]:
@@ -115,7 +154,7 @@ def _run_batch(task: tuple) -> tuple[int, list[dict], float]:
     from chatter.atomic import atomic_write_json
 
     batch_id, evaluate, evaluator_id, points, cache_dir = task
-    start = time.perf_counter()
+    start = time.process_time()
     out = []
     for point in points:
         try:
@@ -129,11 +168,11 @@ def _run_batch(task: tuple) -> tuple[int, list[dict], float]:
             atomic_write_json(Path(cache_dir) / f"{_key(evaluator_id, point)}.json",
                               {"evaluator": evaluator_id, "parameters": point, "record": record})
         out.append(record)
-    return batch_id, out, time.perf_counter() - start
+    return batch_id, out, time.process_time() - start
 
 
 # --------------------------------------------------------------------------------------------
-# mode tracking and interpolation
+# mode tracking
 
 
 def _modes(record: Record) -> tuple[np.ndarray, np.ndarray]:
@@ -145,54 +184,83 @@ def _modes(record: Record) -> tuple[np.ndarray, np.ndarray]:
     return f, r
 
 
-def _match(prev_f: np.ndarray, prev_r: np.ndarray, f: np.ndarray, r: np.ndarray) -> np.ndarray:
-    """For each new mode, the index of the track it continues (-1: a new track).
+def _signatures(record: Record, n: int) -> list[np.ndarray | None]:
+    raw = record.get("mode_signatures")
+    if not raw or len(raw) != n:
+        return [None] * n
+    return [None if s is None else np.asarray(s[0], float) + 1j * np.asarray(s[1], float)
+            for s in raw]
 
-    Cost: distance of the complex eigenvalues in Hz, ``hypot(df, dr / 2 pi)``; a pair whose
-    frequencies differ by more than ``max(5 Hz, 50 %)`` is never matched.
+
+def _mac(a: np.ndarray, b: np.ndarray) -> float:
+    den = float(np.vdot(a, a).real * np.vdot(b, b).real)
+    return float(abs(np.vdot(a, b)) ** 2 / den) if den > 0 else 0.0
+
+
+def _match(prev: list[tuple[float, float, np.ndarray | None]],
+           new: list[tuple[float, float, np.ndarray | None]]) -> np.ndarray:
+    """For each new mode, the index into ``prev`` of the track it continues (-1: new track).
+
+    Cost ``1 - MAC`` where both modes have a signature (MAC >= :data:`MIN_TRACKING_MAC`),
+    else the distance of the complex eigenvalues in units of the frequency gate,
+    ``hypot(df, dr / 2 pi) / max(5 Hz, 50 %)``; frequencies more than ``max(5 Hz, 50 %)``
+    apart are never matched. Hungarian assignment (``scipy.optimize.linear_sum_assignment``).
     """
     from scipy.optimize import linear_sum_assignment
 
-    out = np.full(f.size, -1)
-    alive = np.flatnonzero(np.isfinite(prev_f))
-    if alive.size == 0 or f.size == 0:
+    out = np.full(len(new), -1)
+    if not prev or not new:
         return out
-    pf, pr = prev_f[alive][:, None], prev_r[alive][:, None]
-    cost = np.hypot(pf - f[None, :], (pr - r[None, :]) / (2 * np.pi))
-    gate = np.abs(pf - f[None, :]) > np.maximum(5.0, 0.5 * pf)
     big = 1e9
-    cost = np.where(gate, big, cost)
+    cost = np.full((len(prev), len(new)), big)
+    for a, (pf, pr, ps) in enumerate(prev):
+        gate = max(5.0, 0.5 * pf)
+        for b, (f, r, s) in enumerate(new):
+            if abs(pf - f) > gate:
+                continue
+            if ps is not None and s is not None and ps.shape == s.shape:
+                mac = _mac(ps, s)
+                if mac >= MIN_TRACKING_MAC:
+                    cost[a, b] = 1.0 - mac
+            else:
+                cost[a, b] = 1.0 + math.hypot(pf - f, (pr - r) / (2 * math.pi)) / gate
     rows, cols = linear_sum_assignment(cost)
     for a, b in zip(rows, cols, strict=True):
         if cost[a, b] < big:
-            out[b] = alive[a]
+            out[b] = a
     return out
 
 
 class _Tracks:
-    """Mode tracks over the nodes of one condition: node -> (frequency, real part) per track.
-    Only modes up to ``limit_hz`` are tracked (the chatter band with a margin)."""
+    """Mode tracks over the nodes of one condition: node -> (frequency, real part) per track,
+    and each tracked mode's signature. Only modes up to ``limit_hz`` are tracked."""
 
     def __init__(self, limit_hz: float = math.inf) -> None:
         self.n = 0
         self.limit_hz = limit_hz
         self.values: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
+        self.shapes: dict[tuple, dict[int, np.ndarray | None]] = {}
 
     def add(self, node: tuple, record: Record, prev: tuple | None) -> None:
         f, r = _modes(record)
-        keep = f <= self.limit_hz
-        f, r = f[keep], r[keep]
-        if prev is None:
-            idx = np.full(f.size, -1)
-        else:
+        sig = _signatures(record, f.size)
+        keep = np.flatnonzero(f <= self.limit_hz)
+        new = [(float(f[i]), float(r[i]), sig[i]) for i in keep]
+        idx = np.full(len(new), -1)
+        if prev is not None:
             pf, pr = self.at(prev)
-            idx = _match(pf, pr, f, r)
-        new = np.flatnonzero(idx < 0)
-        idx[new] = self.n + np.arange(new.size)
-        self.n += new.size
+            alive = [t for t in range(pf.size) if np.isfinite(pf[t])]
+            old = [(float(pf[t]), float(pr[t]), self.shapes[prev].get(t)) for t in alive]
+            hit = _match(old, new)
+            idx = np.array([alive[h] if h >= 0 else -1 for h in hit], dtype=int)
+        fresh = np.flatnonzero(idx < 0)
+        idx[fresh] = self.n + np.arange(fresh.size)
+        self.n += fresh.size
         tf, tr = np.full(self.n, np.nan), np.full(self.n, np.nan)
-        tf[idx], tr[idx] = f, r
+        for t, (fi, ri, _) in zip(idx, new, strict=True):
+            tf[t], tr[t] = fi, ri
         self.values[node] = (tf, tr)
+        self.shapes[node] = {int(t): m[2] for t, m in zip(idx, new, strict=True)}
 
     def at(self, node: tuple) -> tuple[np.ndarray, np.ndarray]:
         tf, tr = self.values[node]
@@ -201,11 +269,27 @@ class _Tracks:
             tf, tr = np.concatenate([tf, pad]), np.concatenate([tr, pad])
         return tf, tr
 
+    def stack(self, node: tuple) -> np.ndarray:
+        """(T, 2): frequency and real part of every track at ``node``."""
+        return np.stack(self.at(node), axis=-1)
+
+
+# --------------------------------------------------------------------------------------------
+# interpolation along one axis, and its leave-one-node-out error
+
+
+def _locate(x: np.ndarray, t: float) -> tuple[int, float]:
+    """Interval ``k`` of ``t`` (clipped to the nodes) and the local coordinate ``u``."""
+    t = float(np.clip(t, x[0], x[-1]))
+    k = int(np.clip(np.searchsorted(x, t) - 1, 0, x.size - 2))
+    return k, (t - x[k]) / (x[k + 1] - x[k])
+
 
 class _Axis:
     """1-D interpolation of ``Y`` (nodes first) at a point: exact at nodes, PCHIP inside
-    (Fritsch-Carlson slopes, scipy's end conditions), linear next to a missing value (NaN),
-    NaN when either end of the interval is NaN. (scipy's ``PchipInterpolator`` refuses NaN.)"""
+    (Fritsch-Carlson slopes, scipy's end conditions), linear next to a missing value (NaN);
+    in an interval with one end missing, the present end's value on the half nearer it and
+    NaN on the other half. (scipy's ``PchipInterpolator`` refuses NaN.)"""
 
     def __init__(self, x: np.ndarray, Y: np.ndarray) -> None:
         self.x, self.Y = np.asarray(x, float), np.asarray(Y, float)
@@ -218,16 +302,16 @@ class _Axis:
             return Y[hit[0]].copy()
         if self.d is None:
             raise StudyError(f"FE emulator: {t!r} is not the grid's single node {x[0]!r}")
-        t = float(np.clip(t, x[0], x[-1]))
-        k = int(np.clip(np.searchsorted(x, t) - 1, 0, x.size - 2))
+        k, u = _locate(x, t)
         h = x[k + 1] - x[k]
-        u = (t - x[k]) / h
         linear = Y[k] + u * (Y[k + 1] - Y[k])
         h00, h10 = 2 * u**3 - 3 * u**2 + 1, u**3 - 2 * u**2 + u
         h01, h11 = -2 * u**3 + 3 * u**2, u**3 - u**2
         with np.errstate(invalid="ignore"):
             smooth = h00 * Y[k] + h10 * h * self.d[k] + h01 * Y[k + 1] + h11 * h * self.d[k + 1]
-        return np.where(np.isfinite(smooth), smooth, linear)
+        out = np.where(np.isfinite(smooth), smooth, linear)
+        near = Y[k] if u < 0.5 else Y[k + 1]
+        return np.where(np.isfinite(out), out, near)
 
 
 def _pchip_slopes(x: np.ndarray, Y: np.ndarray) -> np.ndarray:
@@ -259,8 +343,44 @@ def _pchip_end(h0, h1, m0, m1):
     return np.where(np.isnan(m0) | np.isnan(m1), np.nan, d)
 
 
-def _interp(x: np.ndarray, Y: np.ndarray, t: float) -> np.ndarray:
-    return _Axis(x, Y)(t)
+def loo_errors(x: np.ndarray, Y: np.ndarray) -> np.ndarray:
+    """Leave-one-node-out error ``|interpolant without node k (x_k) - Y_k|`` of every
+    interior node (NaN at the two end nodes and where a value is missing); ``Y`` nodes
+    first."""
+    x = np.asarray(x, float)
+    Y = np.asarray(Y, float)
+    out = np.full(Y.shape, np.nan)
+    for k in range(1, x.size - 1):
+        keep = np.ones(x.size, bool)
+        keep[k] = False
+        with np.errstate(invalid="ignore"):
+            out[k] = np.abs(_Axis(x[keep], Y[keep])(x[k]) - Y[k])
+    return out
+
+
+def interval_errors(x: np.ndarray, Y: np.ndarray) -> np.ndarray:
+    """Estimated interpolation error of each interval ``(n - 1, ...)`` (module docstring):
+    :data:`LOO_SAFETY` times the largest leave-one-node-out error of its end nodes and their
+    neighbours; NaN where a
+    value of the interval's ends is missing (or no node has an estimate: fewer than three
+    nodes)."""
+    x = np.asarray(x, float)
+    Y = np.asarray(Y, float)
+    n = x.size
+    loo = loo_errors(x, Y)
+    out = np.full((n - 1,) + Y.shape[1:], np.nan)
+    for k in range(n - 1):
+        window = loo[max(k - 1, 0):min(k + 3, n)]
+        seen = np.isfinite(window)
+        est = np.where(seen.any(axis=0), np.max(np.where(seen, window, -np.inf), axis=0),
+                       np.nan)
+        ends_ok = np.isfinite(Y[k]) & np.isfinite(Y[k + 1])
+        out[k] = np.where(ends_ok, LOO_SAFETY * est, np.nan)
+    return out
+
+
+def _bump(u: float) -> float:
+    return 4.0 * u * (1.0 - u)
 
 
 # --------------------------------------------------------------------------------------------
@@ -270,19 +390,27 @@ def _interp(x: np.ndarray, Y: np.ndarray, t: float) -> np.ndarray:
 @dataclass
 class _Condition:
     base_point: dict            # FE parameters without friction and effects
-    mu_nodes: np.ndarray        # (n_mu,)
-    records: dict = field(default_factory=dict)   # (i, effect or None, j) -> record
+    mu: list                    # base friction nodes (sorted)
+    records: dict = field(default_factory=dict)   # (mu, effect or None, s) -> record
     inactive: set = field(default_factory=set)    # effects that do not act here
-    built: set = field(default_factory=set)       # effects whose grid is complete
+    effect_mu: dict = field(default_factory=dict)  # effect -> friction nodes of its grid
+    effect_s: dict = field(default_factory=dict)   # effect -> strength nodes (0 first)
     tracks: _Tracks | None = None
-    base_axis: _Axis | None = None
-    effect_axes: dict = field(default_factory=dict)  # effect -> _Axis over mu of (n_s, T, 2)
+    version: int = 0
+    cache: dict = field(default_factory=dict)      # interpolants of the current version
 
-    def point(self, i: int, effect: str | None, strength: float) -> dict:
-        p = {**self.base_point, "friction_coefficient": float(self.mu_nodes[i])}
+    def point(self, mu: float, effect: str | None, strength: float) -> dict:
+        p = {**self.base_point, "friction_coefficient": float(mu)}
         if effect is not None and strength > 0:
             p["effects"] = {effect: float(strength)}
         return p
+
+    def built(self, effect: str) -> bool:
+        return effect in self.inactive or effect in self.effect_s
+
+
+def _node(mu: float, effect: str | None = None, s: float = 0.0) -> tuple:
+    return (float(mu), None, 0.0) if effect is None or s == 0 else (float(mu), effect, float(s))
 
 
 def _same(a: Record, b: Record) -> bool:
@@ -295,23 +423,89 @@ def _same(a: Record, b: Record) -> bool:
                 and np.all(np.abs(ra - rb) <= _SAME_RTOL * scale))
 
 
+class _Interpolants:
+    """The base and effect interpolants of one condition and their error estimates."""
+
+    def __init__(self, cond: _Condition, n_tracks: int) -> None:
+        tr = cond.tracks
+        self.mu = np.array(cond.mu, float)
+        B = np.stack([tr.stack(_node(m))[:n_tracks] for m in cond.mu])  # (n0, T, 2)
+        self.base = _Axis(self.mu, B)
+        self.base_err = interval_errors(self.mu, B) if self.mu.size >= 2 else None
+        self.effects = {}
+        for e, s_nodes in cond.effect_s.items():
+            mu_e = np.array(cond.effect_mu[e], float)
+            s = np.array(s_nodes, float)
+            A = np.stack([np.stack([tr.stack(_node(m, e, v))[:n_tracks] for v in s])
+                          for m in mu_e])  # (n_mu, n_s, T, 2)
+            D = A - A[:, :1]
+            err_mu = interval_errors(mu_e, D) if mu_e.size >= 2 else None
+            err_s = np.stack([interval_errors(s, D[i]) for i in range(mu_e.size)])
+            self.effects[e] = (mu_e, s, _Axis(mu_e, D), _Axis(mu_e, A), err_mu, err_s)
+
+    def base_at(self, mu: float) -> tuple[np.ndarray, np.ndarray]:
+        """(T, 2) values and estimated errors of the base at ``mu``."""
+        value = self.base(mu)
+        err = np.zeros_like(value)
+        if self.base_err is not None and not np.any(self.mu == mu):
+            k, u = _locate(self.mu, mu)
+            err = _bump(u) * self.base_err[k]
+        return value, err
+
+    def change_at(self, effect: str, mu: float, s: float
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The effect's change from the base (T, 2), its error, and the absolute value (for
+        tracks the base lacks) at ``(mu, s)``."""
+        mu_e, s_nodes, dax, aax, err_mu, err_s = self.effects[effect]
+        along_d = dax(mu)  # (n_s, T, 2)
+        along_a = aax(mu)
+        change = _Axis(s_nodes, along_d)(s)
+        absolute = _Axis(s_nodes, along_a)(s)
+        err = np.zeros_like(change)
+        on_mu = bool(np.any(mu_e == mu)) or mu_e.size < 2
+        on_s = bool(np.any(s_nodes == s))
+        if not on_mu:
+            k, u = _locate(mu_e, mu)
+            l, v = _locate(s_nodes, s)
+            e_mu = (1 - v) * err_mu[k, l] + v * err_mu[k, l + 1]
+            err = err + _bump(u) * e_mu
+            if not on_s:
+                e_s = (1 - u) * err_s[k, l] + u * err_s[k + 1, l]
+                err = err + _bump(v) * e_s
+        elif not on_s:
+            i = int(np.flatnonzero(mu_e == mu)[0]) if mu_e.size >= 2 else 0
+            l, v = _locate(s_nodes, s)
+            err = err + _bump(v) * err_s[i, l]
+        return change, err, absolute
+
+
+def _missing_error(values: np.ndarray) -> np.ndarray:
+    """The error of a present track whose estimate is unknown (T, 2)."""
+    return np.stack([np.maximum(MISSING_ERROR_HZ, 0.05 * np.abs(values[:, 0])),
+                     np.full(values.shape[0], MISSING_ERROR_PER_S)], axis=-1)
+
+
 class FEEmulator:
     """A :class:`~studies.reconcile.model.ForwardModel` interpolating FE records on grids.
 
-    ``evaluate(parameters) -> record`` (``fem.evaluate``) must return ``mode_frequencies_hz``
-    and ``mode_real_parts`` (aligned lists, every complex mode of the band) and
-    ``instability_index``, ``dominant_frequency_hz``, ``unstable_frequencies_hz``,
-    ``least_stable_frequency_hz``. ``evaluator_id`` names it in the cache key (change it
-    when the evaluator changes). ``fixed`` is merged into every FE call. ``component_modes``
-    (a :class:`FEComponentModes` or any ``(component, mode, row) -> Hz``) answers modal-test
-    rows (NaN: the component is unknown, the workflow ignores the row). ``map`` evaluates
-    batches (``map(func, tasks)``, results in any order). ``band_hz``: the chatter band the
-    predictions read (instability index, dominant and unstable frequencies).
+    ``evaluate(parameters) -> record`` (``fem.evaluate`` with signatures,
+    :func:`studies.reconcile.fe_signatures.evaluate_with_signatures`) must return
+    ``mode_frequencies_hz`` and ``mode_real_parts`` (aligned lists, every complex mode of the
+    band) and may return ``mode_signatures``. ``evaluator_id`` names it in the cache key
+    (change it when the evaluator changes). ``direct_evaluate`` / ``direct_id``: the exact
+    model for :meth:`direct_predict` (default: ``evaluate``). ``fixed`` is merged into every
+    FE call. ``component_modes`` (a :class:`FEComponentModes` or any
+    ``(component, mode, row) -> Hz``) answers modal-test rows (NaN: the component is
+    unknown, the workflow ignores the row). ``map`` evaluates batches (``map(func, tasks)``,
+    results in any order). ``band_hz``: the chatter band the predictions read.
+    ``tolerance_hz``, ``tolerance_per_s``, ``max_friction_nodes``, ``max_strength_nodes``:
+    the refinement (module docstring). ``progress``: FE records done / total, rate and ETA
+    on stderr.
     """
 
     instability_scale_per_s = 5.0
     #: a new operating condition costs FE runs: the workflow's search for a separating
-    #: measurement then stays on the measured conditions
+    #: measurement predicts new conditions by :meth:`direct_predict` only
     expensive_conditions = True
 
     def __init__(
@@ -329,6 +523,13 @@ class FEEmulator:
         default_arm_force_n: float = 10.0,
         band_hz: tuple[float, float] = (0.0, 100.0),
         evaluator_id: str = "evaluator",
+        direct_evaluate: Callable[[Mapping], Record] | None = None,
+        direct_id: str | None = None,
+        tolerance_hz: float = 0.1,
+        tolerance_per_s: float = 0.5,
+        max_friction_nodes: int = 17,
+        max_strength_nodes: int = 9,
+        progress: bool = False,
         name: str = "emulator",
     ) -> None:
         self.band_hz = check_band(band_hz)
@@ -337,6 +538,12 @@ class FEEmulator:
         if not (math.isfinite(default_arm_force_n) and default_arm_force_n > 0):
             raise InvalidParameter(
                 f"default_arm_force_n: expected a finite value > 0, got {default_arm_force_n}")
+        for label, v in (("tolerance_hz", tolerance_hz), ("tolerance_per_s", tolerance_per_s)):
+            if not (math.isfinite(v) and v > 0):
+                raise InvalidParameter(f"{label}: expected a finite value > 0, got {v!r}")
+        if max_friction_nodes < self.n_friction or max_strength_nodes < self.n_strength:
+            raise InvalidParameter("max_friction_nodes / max_strength_nodes: expected at least "
+                                   "the initial n_friction / n_strength")
         self.evaluate = evaluate
         self.effects = dict(effects or {})
         self.calibration_parameters = dict(
@@ -348,17 +555,26 @@ class FEEmulator:
         self.component_modes = component_modes
         self.default_arm_force_n = float(default_arm_force_n)
         self.evaluator_id = evaluator_id
+        self.direct_evaluate = direct_evaluate or evaluate
+        self.direct_id = direct_id or evaluator_id
+        self.tolerance = np.array([float(tolerance_hz), float(tolerance_per_s)])
+        self.max_friction_nodes = int(max_friction_nodes)
+        self.max_strength_nodes = int(max_strength_nodes)
+        self.progress = bool(progress)
         self.name = name
         self._conditions: dict[str, _Condition] = {}
+        self._direct: dict[str, dict] = {}  # direct records by point (JSON text)
         self.n_fe_runs = 0
+        self.n_refinement_runs = 0
+        self.n_direct_runs = 0
         self.n_cache_hits = 0
-        self.fe_time_s = 0.0       # wall time of the FE batches (the emulator build)
+        self.fe_time_s = 0.0       # wall time of the FE batches
         self.fe_cpu_time_s = 0.0   # summed over workers
 
     # ---------------------------------------------------------------- conditions and grids
 
     def strength_nodes(self, effect: str) -> np.ndarray:
-        """The strengths an effect's grid is run at: ``0 .. max_strength``, evenly spaced."""
+        """The strengths an effect's grid starts with: ``0 .. max_strength``, evenly spaced."""
         return np.linspace(0.0, self.effects[effect].max_strength, self.n_strength)
 
     def _condition_of(self, row: Mapping) -> tuple[str, _Condition]:
@@ -371,46 +587,61 @@ class FEEmulator:
         cond = self._conditions.get(key)
         if cond is None:
             if known:
-                nodes = np.array([float(mu)])
+                nodes = [float(mu)]
             else:
                 low, high, _ = self.calibration_parameters[f"friction_{glass}"]
-                nodes = np.linspace(low, high, self.n_friction)
+                nodes = [float(v) for v in np.linspace(low, high, self.n_friction)]
             cond = self._conditions[key] = _Condition(point, nodes)
         return key, cond
 
-    def _run(self, wanted: list[tuple[_Condition, tuple, dict]]) -> None:
-        """FE records for ``(condition, node, point)`` not yet known: disk cache, then FE."""
-        todo: dict[tuple, list] = {}
-        for cond, node, point in wanted:
-            if node in cond.records:
-                continue
-            cached = self._load(point)
-            if cached is not None:
-                cond.records[node] = cached
-                self.n_cache_hits += 1
+    def _fetch(self, wanted: list[tuple[_Condition, tuple, dict]], evaluator_id: str,
+               evaluate: Callable, label: str) -> list[dict]:
+        """Records of ``(condition, node, point)``: known, from the disk cache, else FE runs
+        (batches of one condition and friction node). Returns the records in order."""
+        out: list[dict | None] = [None] * len(wanted)
+        todo: dict[tuple, dict[str, tuple[dict, list[int]]]] = {}
+        direct = evaluator_id != self.evaluator_id
+        for k, (cond, node, point) in enumerate(wanted):
+            text = json.dumps(point, sort_keys=True)
+            known = self._direct.get(text) if direct else cond.records.get(node)
+            if known is None:
+                known = self._load(evaluator_id, point)
+                if known is not None:
+                    self.n_cache_hits += 1
+            if known is not None:
+                out[k] = known
+                if direct:
+                    self._direct[text] = known
                 continue
             # one batch per condition and friction node: the preload is reused within it
-            todo.setdefault((id(cond), node[0]), []).append((cond, node, point))
-        if not todo:
-            return
-        batches = list(todo.values())
-        tasks = [(b, self.evaluate, self.evaluator_id, [p for _, _, p in items],
-                  None if self.cache_dir is None else str(self.cache_dir))
-                 for b, items in enumerate(batches)]
-        n = sum(len(t[3]) for t in tasks)
-        logger.info("FE emulator: %d FE runs in %d batches", n, len(tasks))
-        start = time.perf_counter()
-        for batch_id, records, cpu in self.map(_run_batch, tasks):
-            self.fe_cpu_time_s += cpu
-            for (cond, node, _), record in zip(batches[batch_id], records, strict=True):
-                cond.records[node] = record
-        self.fe_time_s += time.perf_counter() - start
-        self.n_fe_runs += n
+            batch = todo.setdefault((id(cond), float(point["friction_coefficient"])), {})
+            batch.setdefault(text, (point, []))[1].append(k)
+        if todo:
+            batches = [list(b.values()) for b in todo.values()]
+            tasks = [(b, evaluate, evaluator_id, [p for p, _ in items],
+                      None if self.cache_dir is None else str(self.cache_dir))
+                     for b, items in enumerate(batches)]
+            n = sum(len(t[3]) for t in tasks)
+            logger.info("FE emulator: %d FE runs (%s) in %d batches", n, label, len(tasks))
+            bar = _progress(n, self.progress, f"FE records ({label})")
+            start = time.perf_counter()
+            for batch_id, records, cpu in self.map(_run_batch, tasks):
+                self.fe_cpu_time_s += cpu
+                for (point, ks), record in zip(batches[batch_id], records, strict=True):
+                    for k in ks:
+                        out[k] = record
+                    if direct:
+                        self._direct[json.dumps(point, sort_keys=True)] = record
+                    bar.update("ok")
+            bar.close()
+            self.fe_time_s += time.perf_counter() - start
+            self.n_fe_runs += n
+        return out  # type: ignore[return-value]
 
-    def _load(self, point: Mapping) -> dict | None:
+    def _load(self, evaluator_id: str, point: Mapping) -> dict | None:
         if self.cache_dir is None:
             return None
-        file = self.cache_dir / f"{_key(self.evaluator_id, point)}.json"
+        file = self.cache_dir / f"{_key(evaluator_id, point)}.json"
         if not file.exists():
             return None
         try:
@@ -421,6 +652,16 @@ class FEEmulator:
             return None
         return stored["record"]
 
+    def _run(self, wanted: list[tuple[_Condition, tuple, dict]]) -> int:
+        """Grid records for ``(condition, node, point)`` not yet known; returns FE runs."""
+        before = self.n_fe_runs
+        missing = [w for w in wanted if w[1] not in w[0].records]
+        for (cond, node, _), rec in zip(missing, self._fetch(missing, self.evaluator_id,
+                                                               self.evaluate, "grid"),
+                                        strict=True):
+            cond.records[node] = rec
+        return self.n_fe_runs - before
+
     def build(self, conditions: pd.DataFrame, effects: Sequence[str] = ()) -> None:
         """Run (or load) the base columns of every operating condition of ``conditions`` and
         the grids of ``effects`` there. Predictions build what they need; call this to
@@ -429,104 +670,117 @@ class FEEmulator:
             if e not in self.effects:
                 raise InvalidParameter(
                     f"effect {e!r} unknown; accepted: {', '.join(self.effects) or 'none'}")
-        conds = []
+        self._build(self._conds(conditions), sorted(set(effects)))
+
+    def _conds(self, conditions: pd.DataFrame) -> list[_Condition]:
+        out, seen = [], set()
         kind = condition_kinds(conditions)
-        seen = set()
         for i, row in enumerate(conditions.to_dict("records")):
             if kind[i] == "modal_test":
                 continue
             key, cond = self._condition_of(row)
             if key not in seen:
                 seen.add(key)
-                conds.append(cond)
-        self._build(conds, sorted(set(effects)))
+                out.append(cond)
+        return out
 
     def _build(self, conds: list[_Condition], effects: list[str]) -> None:
         wanted = []
         for cond in conds:
-            mid = len(cond.mu_nodes) // 2
-            for i in range(len(cond.mu_nodes)):
-                wanted.append((cond, (i, None, 0), cond.point(i, None, 0.0)))
+            for m in cond.mu:
+                wanted.append((cond, _node(m), cond.point(m, None, 0.0)))
+            mid = cond.mu[len(cond.mu) // 2]
             for e in effects:  # the probe: the full strength at the middle friction node
-                if e in cond.built:
+                if cond.built(e):
                     continue
-                s = self.strength_nodes(e)
-                j = len(s) - 1
-                wanted.append((cond, (mid, e, j), cond.point(mid, e, s[j])))
+                s = self.effects[e].max_strength
+                wanted.append((cond, _node(mid, e, s), cond.point(mid, e, s)))
         self._run(wanted)
         wanted = []
         for cond in conds:
-            mid = len(cond.mu_nodes) // 2
+            if cond.tracks is None:
+                self._track_base(cond)
+            mid = cond.mu[len(cond.mu) // 2]
             for e in effects:
-                if e in cond.built:
+                if cond.built(e):
                     continue
-                s = self.strength_nodes(e)
-                if _same(cond.records[(mid, e, len(s) - 1)], cond.records[(mid, None, 0)]):
+                s_max = self.effects[e].max_strength
+                if _same(cond.records[_node(mid, e, s_max)], cond.records[_node(mid)]):
                     cond.inactive.add(e)
                     continue
-                for i in range(len(cond.mu_nodes)):
-                    for j in range(1, len(s)):
-                        wanted.append((cond, (i, e, j), cond.point(i, e, s[j])))
+                mu_e = self._initial_mu(cond)
+                cond.effect_mu[e] = mu_e
+                cond.effect_s[e] = [float(v) for v in self.strength_nodes(e)]
+                for m in mu_e:
+                    for v in cond.effect_s[e][1:]:
+                        wanted.append((cond, _node(m, e, v), cond.point(m, e, v)))
         self._run(wanted)
         for cond in conds:
-            fresh = cond.tracks is None or any(e not in cond.built for e in effects)
-            cond.built.update(effects)
-            if fresh:
-                self._track(cond)
+            for e in effects:
+                if e in cond.effect_s and not any(
+                        _node(m, e, cond.effect_s[e][1]) in cond.tracks.values
+                        for m in cond.effect_mu[e]):
+                    for m in cond.effect_mu[e]:
+                        self._track_strengths(cond, e, m, cond.effect_s[e][1:])
+                    cond.version += 1
 
-    def _track(self, cond: _Condition) -> None:
-        """Track the modes over the whole grid of ``cond`` and set up the interpolants."""
-        tracks = _Tracks(1.5 * self.band_hz[1])  # a margin: modes move across the edge
-        n_mu = len(cond.mu_nodes)
-        mid = n_mu // 2
-        order = [mid] + [i for k in range(1, n_mu) for i in (mid - k, mid + k) if 0 <= i < n_mu]
+    def _initial_mu(self, cond: _Condition) -> list[float]:
+        if len(cond.mu) == 1:
+            return list(cond.mu)
+        glass = cond.base_point["glass"]
+        low, high, _ = self.calibration_parameters[f"friction_{glass}"]
+        return [float(v) for v in np.linspace(low, high, self.n_friction)]
+
+    def _track_base(self, cond: _Condition) -> None:
+        cond.tracks = _Tracks(1.5 * self.band_hz[1])  # a margin: modes move across the edge
+        mu = cond.mu
+        mid = len(mu) // 2
+        order = [mid] + [i for k in range(1, len(mu)) for i in (mid - k, mid + k)
+                         if 0 <= i < len(mu)]
         for i in order:
-            prev = None if i == mid else ((i + 1, None, 0) if i < mid else (i - 1, None, 0))
-            tracks.add((i, None, 0), cond.records[(i, None, 0)], prev)
-        active = sorted(e for e in cond.built if e not in cond.inactive)
-        for e in active:
-            for i in range(n_mu):
-                for j in range(1, self.n_strength):
-                    prev = (i, None, 0) if j == 1 else (i, e, j - 1)
-                    tracks.add((i, e, j), cond.records[(i, e, j)], prev)
-        cond.tracks = tracks
-        base = np.stack([np.stack(tracks.at((i, None, 0)), axis=-1) for i in range(n_mu)])
-        cond.base_axis = _Axis(cond.mu_nodes, base)  # (n_mu, T, 2)
-        cond.effect_axes = {}
-        for e in active:
-            grid = np.stack([
-                np.stack([np.stack(tracks.at((i, None, 0) if j == 0 else (i, e, j)), axis=-1)
-                          for j in range(self.n_strength)])
-                for i in range(n_mu)])
-            cond.effect_axes[e] = _Axis(cond.mu_nodes, grid)  # (n_mu, n_s, T, 2)
+            prev = None if i == mid else _node(mu[i + 1] if i < mid else mu[i - 1])
+            cond.tracks.add(_node(mu[i]), cond.records[_node(mu[i])], prev)
+        cond.version += 1
+
+    def _track_strengths(self, cond: _Condition, e: str, m: float, strengths: Iterable[float]
+                         ) -> None:
+        """Track the records of ``e`` at friction ``m`` and ``strengths`` (ascending), each
+        from the nearest lower strength already tracked (the base at 0)."""
+        for v in sorted(strengths):
+            lower = [s for s in cond.effect_s[e] if s < v
+                     and (_node(m, e, s) in cond.tracks.values)]
+            prev = _node(m, e, max(lower)) if lower else _node(m)
+            cond.tracks.add(_node(m, e, v), cond.records[_node(m, e, v)], prev)
+
+    def _interpolants(self, cond: _Condition) -> _Interpolants:
+        hit = cond.cache.get("interp")
+        if hit is None or hit[0] != cond.version or hit[1] != cond.tracks.n:
+            cond.cache["interp"] = (cond.version, cond.tracks.n,
+                                    _Interpolants(cond, cond.tracks.n))
+        return cond.cache["interp"][2]
 
     # ---------------------------------------------------------------- prediction
 
     def _modes_at(self, cond: _Condition, mu: float, strengths: Mapping[str, float]
-                  ) -> tuple[Record | None, np.ndarray | None]:
-        """The record itself at a node (one effect at most), else tracked modes (T, 2)."""
+                  ) -> tuple[Record | None, np.ndarray | None, np.ndarray | None]:
+        """The record itself at a node (one effect at most), else the tracked modes and
+        their estimated errors (T, 2) each."""
         active = {e: s for e, s in strengths.items() if e not in cond.inactive}
-        hit = np.flatnonzero(cond.mu_nodes == mu)
-        if hit.size and len(active) <= 1:
-            i = int(hit[0])
-            if not active:
-                return cond.records[(i, None, 0)], None
-            (e, s), = active.items()
-            j = np.flatnonzero(self.strength_nodes(e) == s)
-            if j.size:
-                node = (i, None, 0) if j[0] == 0 else (i, e, int(j[0]))
-                return cond.records[node], None
-        base = cond.base_axis(mu)
-        if not active:
-            return None, base
+        if len(active) <= 1:
+            node = _node(mu, *next(iter(active.items()))) if active else _node(mu)
+            if node in cond.records:
+                return cond.records[node], None, None
+        interp = self._interpolants(cond)
+        base, err = interp.base_at(mu)
         total = base.copy()
         for e, s in active.items():
-            along_s = cond.effect_axes[e](mu)  # (n_s, T, 2)
-            one = _interp(self.strength_nodes(e), along_s, s)
-            if len(active) == 1:
-                return None, one
-            total = total + (one - base)  # NaN where a mode is missing in either
-        return None, total
+            change, e_err, absolute = interp.change_at(e, mu, s)
+            # tracks the base lacks: the effect grid's own values
+            total = np.where(np.isfinite(base), total + change, absolute)
+            err = err + e_err
+        unknown = np.isfinite(total) & ~np.isfinite(err)
+        err = np.where(unknown, _missing_error(total), np.nan_to_num(err))
+        return None, total, err
 
     def predict(
         self,
@@ -534,7 +788,7 @@ class FEEmulator:
         params: Mapping[str, float],
         effects: Mapping[str, float],
     ) -> pd.DataFrame:
-        """Interpolated FE predictions; the columns of the protocol."""
+        """Interpolated FE predictions; the columns of the protocol, with the errors."""
         params = check_params(self, params)
         strengths = check_effects(self, effects)
         strengths = {e: min(s, self.effects[e].max_strength) for e, s in strengths.items()}
@@ -551,61 +805,259 @@ class FEEmulator:
             keys.append(key)
             needed[key] = cond
         missing = [c for c in needed.values()
-                   if c.tracks is None or any(e not in c.built for e in strengths)]
+                   if c.tracks is None or any(not c.built(e) for e in strengths)]
         if missing:
             self._build(missing, sorted(strengths))
-        out = empty_prediction(n)
-        memo: dict[str, tuple] = {}
+        out = _columns(n)
+        memo: dict[str, dict] = {}
         for i, key in enumerate(keys):
             if key is None:
-                if self.component_modes is not None:
-                    row = records[i]
-                    out["frequency_hz"][i] = self.component_modes(
-                        str(row.get("component")), int(row.get("mode")), row)
+                self._modal(out, i, records[i])
                 continue
             if key not in memo:
                 cond = needed[key]
-                glass = cond.base_point["glass"]
-                mu = (float(cond.mu_nodes[0]) if len(cond.mu_nodes) == 1
-                      else params[f"friction_{glass}"])
-                memo[key] = _summary(*self._modes_at(cond, mu, strengths), self.band_hz)
-            dom, idx, unstable, modes, least = memo[key]
-            out["dominant_frequency_hz"][i] = dom
-            out["instability_index"][i] = idx
-            out["unstable_frequencies_hz"][i] = unstable
-            out["mode_frequencies_hz"][i] = modes
-            out["least_stable_frequency_hz"][i] = least
+                memo[key] = _summary(*self._modes_at(cond, self._mu(cond, params), strengths),
+                                     self.band_hz)
+            for col, value in memo[key].items():
+                out[col][i] = value
         return pd.DataFrame(out, index=conditions.index)
 
+    def _mu(self, cond: _Condition, params: Mapping[str, float]) -> float:
+        if len(cond.mu) == 1:
+            return float(cond.mu[0])
+        return float(params[f"friction_{cond.base_point['glass']}"])
+
+    def _modal(self, out: dict, i: int, row: Mapping) -> None:
+        if self.component_modes is not None:
+            out["frequency_hz"][i] = self.component_modes(
+                str(row.get("component")), int(row.get("mode")), row)
+
+    def direct_predict(self, conditions: pd.DataFrame, params: Mapping[str, float],
+                       effects: Mapping[str, float]) -> pd.DataFrame:
+        """The exact model behind the emulator: one FE run per distinct condition at these
+        parameters (``direct_evaluate``, through the disk cache and the ``map``); the
+        protocol's columns, no error."""
+        params = check_params(self, params)
+        strengths = check_effects(self, effects)
+        n = len(conditions)
+        kind = condition_kinds(conditions)
+        records = conditions.to_dict("records")
+        wanted, index, keys = [], {}, []
+        for i, row in enumerate(records):
+            if kind[i] == "modal_test":
+                keys.append(None)
+                continue
+            _, cond = self._condition_of(row)
+            point = {**cond.point(self._mu(cond, params), None, 0.0)}
+            if strengths:
+                point["effects"] = dict(sorted(strengths.items()))
+            k = json.dumps(point, sort_keys=True)
+            if k not in index:
+                index[k] = len(wanted)
+                wanted.append((cond, ("direct", k), point))
+            keys.append(index[k])
+        before = self.n_fe_runs
+        results = self._fetch(wanted, self.direct_id, self.direct_evaluate, "direct")
+        self.n_direct_runs += self.n_fe_runs - before
+        out = _columns(n)
+        for i, k in enumerate(keys):
+            if k is None:
+                self._modal(out, i, records[i])
+                continue
+            for col, value in _summary(results[k], None, None, self.band_hz).items():
+                out[col][i] = value
+        return pd.DataFrame(out, index=conditions.index)
+
+    # ---------------------------------------------------------------- refinement
+
+    def error_at(self, row: Mapping, params: Mapping[str, float],
+                 strengths: Mapping[str, float]) -> dict:
+        """The estimated error components at one operating row (for tests and the bench):
+        the largest over the chatter band's tracks of the base and of each effect's change,
+        frequency (Hz) and real part (1/s)."""
+        _, cond = self._condition_of(row)
+        mu = self._mu(cond, check_params(self, params))
+        parts = self._error_parts(cond, mu, strengths)
+        return {k: [float(v[0]), float(v[1])] for k, (_, v) in parts.items()}
+
+    def _error_parts(self, cond: _Condition, mu: float, strengths: Mapping[str, float]
+                     ) -> dict[tuple, tuple[int, np.ndarray]]:
+        """Per axis component: (interval index, worst error (2,) over the band's tracks)."""
+        interp = self._interpolants(cond)
+        base, _ = interp.base_at(mu)
+        band = np.isfinite(base[:, 0]) & (base[:, 0] <= self.band_hz[1])
+        out: dict[tuple, tuple[int, np.ndarray]] = {}
+
+        def worst(err: np.ndarray, mask: np.ndarray) -> np.ndarray:
+            e = np.where(mask[:, None] & ~np.isfinite(err), np.inf, np.nan_to_num(err))
+            return np.max(np.where(mask[:, None], e, 0.0), axis=0) if mask.any() else np.zeros(2)
+
+        if interp.base_err is not None and not np.any(interp.mu == mu):
+            k, u = _locate(interp.mu, mu)
+            out[("base",)] = (k, worst(_bump(u) * interp.base_err[k], band))
+        for e, s in strengths.items():
+            if e in cond.inactive or s <= 0 or e not in interp.effects:
+                continue
+            mu_e, s_nodes, _, _, err_mu, err_s = interp.effects[e]
+            change, _, absolute = interp.change_at(e, mu, s)
+            value = np.where(np.isfinite(base), base + change, absolute)
+            mask = np.isfinite(value[:, 0]) & (value[:, 0] <= self.band_hz[1])
+            l, v = _locate(s_nodes, s)
+            if mu_e.size >= 2 and not np.any(mu_e == mu):
+                k, u = _locate(mu_e, mu)
+                e_mu = (1 - v) * err_mu[k, l] + v * err_mu[k, l + 1]
+                out[("mu", e)] = (k, worst(_bump(u) * e_mu, mask))
+                i_s = k if u < 0.5 else k + 1
+            else:
+                i_s = int(np.flatnonzero(mu_e == mu)[0]) if mu_e.size >= 2 else 0
+            if not np.any(s_nodes == s):
+                out[("s", e)] = (l, worst(_bump(v) * err_s[i_s, l], mask))
+        return out
+
+    def refine(self, data: pd.DataFrame, fits: Sequence) -> int:
+        """Bisect the grid intervals that hold the fitted points where the estimated error of
+        a chatter-band mode exceeds the tolerance (module docstring); run the new FE records.
+        ``fits``: objects with ``params`` and ``strengths``. Returns the FE runs made."""
+        conds = self._conds(data)
+        plan: dict[int, tuple[_Condition, set]] = {}
+        for fit in fits:
+            params = check_params(self, fit.params)
+            strengths = {e: s for e, s in fit.strengths.items() if s > 0}
+            for cond in conds:
+                if cond.tracks is None or any(not cond.built(e) for e in strengths):
+                    continue
+                mu = self._mu(cond, params)
+                for part, (k, err) in self._error_parts(cond, mu, strengths).items():
+                    if np.all(err <= self.tolerance):
+                        continue
+                    plan.setdefault(id(cond), (cond, set()))[1].add((*part, k))
+        wanted, new_nodes = [], []
+        for cond, actions in plan.values():
+            for action in sorted(actions, key=str):
+                kind, k = action[0], action[-1]
+                if kind == "base" and len(cond.mu) < self.max_friction_nodes:
+                    m = 0.5 * (cond.mu[k] + cond.mu[k + 1])
+                    if m not in cond.mu:
+                        new_nodes.append((cond, "base", None, m))
+                        wanted.append((cond, _node(m), cond.point(m, None, 0.0)))
+                elif kind == "mu":
+                    e = action[1]
+                    mu_e = cond.effect_mu[e]
+                    if len(mu_e) >= self.max_friction_nodes:
+                        continue
+                    m = 0.5 * (mu_e[k] + mu_e[k + 1])
+                    if m in mu_e:
+                        continue
+                    new_nodes.append((cond, "mu", e, m))
+                    wanted.append((cond, _node(m), cond.point(m, None, 0.0)))
+                    for v in cond.effect_s[e][1:]:
+                        wanted.append((cond, _node(m, e, v), cond.point(m, e, v)))
+                elif kind == "s":
+                    e = action[1]
+                    s_nodes = cond.effect_s[e]
+                    if len(s_nodes) >= self.max_strength_nodes:
+                        continue
+                    v = 0.5 * (s_nodes[k] + s_nodes[k + 1])
+                    if v in s_nodes:
+                        continue
+                    new_nodes.append((cond, "s", e, v))
+                    for m in cond.effect_mu[e]:
+                        wanted.append((cond, _node(m, e, v), cond.point(m, e, v)))
+        if not wanted:
+            return 0
+        n = self._run(wanted)
+        self.n_refinement_runs += n
+        for cond, kind, e, value in new_nodes:
+            if kind in ("base", "mu") and value not in cond.mu:
+                self._insert_base(cond, value)
+            if kind == "mu" and value not in cond.effect_mu[e]:
+                cond.effect_mu[e] = sorted(cond.effect_mu[e] + [value])
+                self._track_strengths(cond, e, value, cond.effect_s[e][1:])
+            if kind == "s" and value not in cond.effect_s[e]:
+                cond.effect_s[e] = sorted(cond.effect_s[e] + [value])
+                for m in cond.effect_mu[e]:
+                    self._track_strengths(cond, e, m, [value])
+            cond.version += 1
+        return n
+
+    def _insert_base(self, cond: _Condition, m: float) -> None:
+        nearest = min(cond.mu, key=lambda x: abs(x - m))
+        cond.mu = sorted(cond.mu + [m])
+        cond.tracks.add(_node(m), cond.records[_node(m)], _node(nearest))
+
+    def grid(self, row: Mapping) -> dict:
+        """The current nodes of a row's condition: base friction nodes, and per effect its
+        friction and strength nodes (``inactive`` effects listed)."""
+        _, cond = self._condition_of(row)
+        return {"friction": list(cond.mu), "inactive": sorted(cond.inactive),
+                "effects": {e: {"friction": list(cond.effect_mu[e]),
+                                "strength": list(cond.effect_s[e])} for e in cond.effect_s}}
+
     def stats(self) -> dict[str, float]:
-        """FE runs made, records loaded from the cache, and the build's wall and CPU time."""
+        """FE runs made (grid, refinement, direct), records loaded from the cache, and the
+        FE wall and CPU time."""
         return {"n_conditions": len(self._conditions), "n_fe_runs": self.n_fe_runs,
+                "n_refinement_runs": self.n_refinement_runs,
+                "n_direct_runs": self.n_direct_runs,
                 "n_cache_hits": self.n_cache_hits, "fe_time_s": self.fe_time_s,
                 "fe_cpu_time_s": self.fe_cpu_time_s}
+
+
+def _progress(total: int, enabled: bool, label: str):
+    from doe.progress import Progress
+
+    return Progress(total, enabled=enabled, label=label)
+
+
+def _columns(n: int) -> dict[str, Any]:
+    out = empty_prediction(n)
+    out["mode_frequency_errors_hz"] = [()] * n
+    out["mode_real_part_errors_per_s"] = [()] * n
+    out["instability_error_per_s"] = np.zeros(n)
+    return out
 
 
 def band_summary(freq_hz, real_parts, band_hz: tuple[float, float]) -> tuple:
     """(dominant Hz, instability index, unstable Hz, mode Hz, least-stable Hz) of the modes
     with ``band_hz[0] <= frequency <= band_hz[1]`` (NaN entries ignored); index NaN when the
     band holds no mode."""
+    cols = _band_columns(freq_hz, real_parts, None, band_hz)
+    return (cols["dominant_frequency_hz"], cols["instability_index"],
+            cols["unstable_frequencies_hz"], cols["mode_frequencies_hz"],
+            cols["least_stable_frequency_hz"])
+
+
+def _band_columns(freq_hz, real_parts, errors, band_hz) -> dict[str, Any]:
     f = np.asarray(freq_hz, dtype=float)
     r = np.asarray(real_parts, dtype=float)
+    e = np.zeros((f.size, 2)) if errors is None else np.asarray(errors, dtype=float)
     ok = np.isfinite(f) & np.isfinite(r) & (f >= band_hz[0]) & (f <= band_hz[1])
-    f, r = f[ok], r[ok]
+    f, r, e = f[ok], r[ok], e[ok]
     order = np.argsort(f, kind="stable")
-    f, r = f[order], r[order]
+    f, r, e = f[order], r[order], e[order]
     if f.size == 0:
-        return (math.nan, math.nan, (), (), math.nan)
+        return {"dominant_frequency_hz": math.nan, "instability_index": math.nan,
+                "unstable_frequencies_hz": (), "mode_frequencies_hz": (), "mode_real_parts": (),
+                "least_stable_frequency_hz": math.nan, "mode_frequency_errors_hz": (),
+                "mode_real_part_errors_per_s": (), "instability_error_per_s": 0.0}
     k = int(np.argmax(r))
     index = float(r[k])
-    return (float(f[k]) if index > 0 else math.nan, index,
-            tuple(float(x) for x in f[r > 0]), tuple(float(x) for x in f), float(f[k]))
+    return {"dominant_frequency_hz": float(f[k]) if index > 0 else math.nan,
+            "instability_index": index,
+            "unstable_frequencies_hz": tuple(float(x) for x in f[r > 0]),
+            "mode_frequencies_hz": tuple(float(x) for x in f),
+            "mode_real_parts": tuple(float(x) for x in r),
+            "least_stable_frequency_hz": float(f[k]),
+            "mode_frequency_errors_hz": tuple(float(x) for x in e[:, 0]),
+            "mode_real_part_errors_per_s": tuple(float(x) for x in e[:, 1]),
+            "instability_error_per_s": float(e[k, 1])}
 
 
-def _summary(record: Record | None, modes: np.ndarray | None, band_hz) -> tuple:
+def _summary(record: Record | None, modes: np.ndarray | None, errors: np.ndarray | None,
+             band_hz) -> dict[str, Any]:
     if record is not None:
-        return band_summary(*_modes(record), band_hz)
-    return band_summary(modes[:, 0], modes[:, 1], band_hz)
+        return _band_columns(*_modes(record), None, band_hz)
+    return _band_columns(modes[:, 0], modes[:, 1], errors, band_hz)
 
 
 # --------------------------------------------------------------------------------------------
@@ -679,17 +1131,29 @@ def fe_emulator(
     n_strength: int = 3,
     cache_dir: str | Path | None = None,
     map: Callable = map,  # noqa: A002 - the builtin is the serial default
+    progress: bool = False,
+    **options: Any,
 ) -> FEEmulator:
     """The emulator of ``fem.evaluate`` over the FE effect library (:data:`FE_FIXED`,
-    chatter band :data:`FE_CHATTER_BAND_HZ`), with the FE component modes for modal tests."""
+    chatter band :data:`FE_CHATTER_BAND_HZ`), grid records with mode signatures
+    (:func:`studies.reconcile.fe_signatures.evaluate_with_signatures`), direct runs by
+    ``fem.evaluate``, the FE component modes for modal tests; ``options`` go to
+    :class:`FEEmulator` (tolerances, node limits)."""
     from fem import evaluate
     from studies.reconcile.fe_model import fem_effect_specs
+    from studies.reconcile.fe_signatures import evaluate_with_signatures
 
-    return FEEmulator(evaluate, effects=fem_effect_specs(), fixed=FE_FIXED,
+    source = fem_source_id()
+    signature_code = Path(__file__).with_name("fe_signatures.py").read_bytes()
+    grid_id = (source.replace("fem.evaluate", "fem.evaluate+signatures")
+               + "+" + hashlib.sha256(signature_code).hexdigest()[:8])
+    return FEEmulator(evaluate_with_signatures, effects=fem_effect_specs(), fixed=FE_FIXED,
                       n_friction=n_friction, n_strength=n_strength, cache_dir=cache_dir,
                       map=map, component_modes=FEComponentModes("coarse"),
-                      band_hz=FE_CHATTER_BAND_HZ, evaluator_id=fem_source_id(),
-                      name="fem:emulator")
+                      band_hz=FE_CHATTER_BAND_HZ,
+                      evaluator_id=grid_id,
+                      direct_evaluate=evaluate, direct_id=source, progress=progress,
+                      name="fem:emulator", **options)
 
 
 def fem_source_id() -> str:
@@ -707,13 +1171,15 @@ def fem_source_id() -> str:
 
 
 def joblib_map(n_jobs: int) -> Callable:
-    """``map(func, items)`` on ``n_jobs`` loky worker processes (one BLAS thread each); the
-    workers persist between calls, and so do their in-process preload caches."""
+    """``map(func, items)`` on ``n_jobs`` loky worker processes (one BLAS thread each),
+    yielding results as they finish (so progress can be shown); the workers persist between
+    calls, and so do their in-process preload caches. Results come in order."""
 
-    def mapper(func: Callable, items: list) -> list:
+    def mapper(func: Callable, items: list):
         from joblib import Parallel, delayed, parallel_config
 
         with parallel_config(backend="loky", inner_max_num_threads=1):
-            return Parallel(n_jobs=n_jobs)(delayed(func)(item) for item in items)
+            yield from Parallel(n_jobs=n_jobs, return_as="generator")(
+                delayed(func)(item) for item in items)
 
     return mapper
