@@ -49,7 +49,7 @@ def test_tidy_file_round_trip_and_defaults(tmp_path):
     assert table["neck_width_mm"].tolist() == [2.0, 1.0]
     assert table["shoulder_edge_mm"].iloc[1] > 0
     assert table["sigma_hz"].iloc[0] == 0.5
-    assert table["group"].tolist() == ["X/NBM1/wet", "X/NBM5/dry"]
+    assert table["group"].tolist() == ["X/NBM1/wet/1.8", "X/NBM5/dry/2.5"]
 
 
 @pytest.mark.parametrize(

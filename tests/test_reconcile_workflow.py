@@ -177,22 +177,23 @@ def _glass_evaluator(p):
 
 
 def test_a_fold_that_holds_out_a_glass_is_reported_uninformed():
-    """One design: the default groups (campaign/design/glass) give a dry fold and a wet
-    fold, and each fold's training rows say nothing about the held-out glass's friction.
-    The report names that (``heldout_folds_uninformed``); per-speed groups inform both."""
+    """One design, groups by glass: a dry fold and a wet fold, and each fold's training rows
+    say nothing about the held-out glass's friction. The report names that
+    (``heldout_folds_uninformed``); the default groups (per condition) inform both."""
     from studies.reconcile import EvaluatorModel
 
     model = EvaluatorModel(_glass_evaluator)
     conditions = toy_conditions(designs=("baseline",), modal_tests=())
     data = synthesize(model, conditions, params={"friction_dry": 0.9, "friction_wet": 0.45},
                       noise_hz=0.1, seed=0)
-    report = reconcile(data, model, options=ReconcileOptions(seed=0))
+    per_glass = data.assign(group=np.where(data["kind"] == "modal_test", "modal",
+                                           data["campaign"] + "/" + data["glass"]))
+    report = reconcile(per_glass, model, options=ReconcileOptions(seed=0))
     blind = {tuple(e["heldout_groups"]): e["uninformed"]
              for e in report["heldout_folds_uninformed"]}
     assert len(blind) == 2
     for groups, names in blind.items():
         glass = groups[0].rsplit("/", 1)[-1]
         assert names == [f"friction_{glass}"]
-    by_speed = data.assign(group=data["glass"] + "/" + data["speed_rad_s"].astype(str))
-    assert reconcile(by_speed, model, options=ReconcileOptions(seed=0))[
+    assert reconcile(data, model, options=ReconcileOptions(seed=0))[
         "heldout_folds_uninformed"] == []

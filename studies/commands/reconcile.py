@@ -25,10 +25,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "interpolated; the default), 'fem:evaluate' (direct FE: far too slow "
                         "here), 'toy' (analytic toy wiper) or module:function evaluator")
     parser.add_argument("--grid-friction", type=int, default=None, metavar="N",
-                        help="fem:emulator: friction nodes per condition, 2-9 (default 4)")
+                        help="fem:emulator: initial friction nodes per condition, 3-9 "
+                        "(default 4; refined where the decision needs it)")
     parser.add_argument("--grid-strength", type=int, default=None, metavar="N",
-                        help="fem:emulator: strength nodes per effect incl. 0, 2-7 "
+                        help="fem:emulator: initial strength nodes per effect incl. 0, 3-7 "
                         "(default 3)")
+    parser.add_argument("--tolerance-hz", type=float, default=None, metavar="HZ",
+                        help="fem:emulator: refine the grid where a chatter-band mode's "
+                        "estimated error exceeds this (default 0.1 Hz)")
+    parser.add_argument("--quiet", action="store_true",
+                        help="no FE progress on stderr")
     parser.add_argument("--cache", metavar="DIR", default=None,
                         help="fem:emulator: FE record cache, resumable (default "
                         "DIR/fe-cache with --out, else none)")
@@ -65,7 +71,9 @@ def run(args: argparse.Namespace) -> int:
     if cache is None and emulated and args.out:
         cache = str(Path(args.out) / "fe-cache")
     model = resolve_model(args.model, n_friction=args.grid_friction,
-                          n_strength=args.grid_strength, cache_dir=cache, jobs=args.jobs)
+                          n_strength=args.grid_strength, cache_dir=cache, jobs=args.jobs,
+                          tolerance_hz=args.tolerance_hz,
+                          progress=emulated and not args.quiet)
     effects = None if args.effects.strip() == "all" else [
         e.strip() for e in args.effects.split(",") if e.strip()]
     options = ReconcileOptions(alpha=args.alpha, seed=args.seed, n_bootstrap=args.n_bootstrap)

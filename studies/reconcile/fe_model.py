@@ -202,6 +202,8 @@ def resolve_model(
     n_strength: int | None = None,
     cache_dir: str | None = None,
     jobs: int | None = None,
+    tolerance_hz: float | None = None,
+    progress: bool = False,
 ) -> ForwardModel:
     """A model from its CLI name.
 
@@ -215,7 +217,7 @@ def resolve_model(
     options are accepted with ``fem:emulator`` only.
     """
     options = {"n_friction": n_friction, "n_strength": n_strength, "cache_dir": cache_dir,
-               "jobs": jobs}
+               "jobs": jobs, "tolerance_hz": tolerance_hz}
     given = [k for k, v in options.items() if v is not None]
     if given and spec != "fem:emulator":
         raise InvalidParameter(
@@ -230,9 +232,11 @@ def resolve_model(
         n_jobs = 2 if jobs is None else jobs
         if isinstance(n_jobs, bool) or not isinstance(n_jobs, int) or n_jobs < 1:
             raise InvalidParameter(f"jobs: expected a positive integer, got {jobs!r}")
+        extra = {} if tolerance_hz is None else {"tolerance_hz": tolerance_hz}
         return fe_emulator(n_friction=4 if n_friction is None else n_friction,
                            n_strength=3 if n_strength is None else n_strength,
-                           cache_dir=cache_dir, map=map if n_jobs == 1 else joblib_map(n_jobs))
+                           cache_dir=cache_dir, map=map if n_jobs == 1 else joblib_map(n_jobs),
+                           progress=progress, **extra)
     module, _, attr = spec.partition(":")
     if not module or not attr:
         raise InvalidParameter(

@@ -35,9 +35,14 @@ Observation:
 ``magnitude_m_s2``        optional peak magnitude (reported, not fitted).
 ``record_path``           ``record`` rows: a CSV with ``time_s`` and one to three
                           acceleration columns; converted to a ``chatter_peak`` by
-                          :func:`peak_from_record` (Welch spectrum, dominant peak, sigma = half
-                          a frequency bin) or to ``no_chatter`` when no peak stands out.
-``group``       optional held-out group label; default ``campaign/design/glass``.
+                          :func:`record_peak` (Welch spectrum, dominant peak, sigma from the
+                          record itself: the scatter of the peak over sub-records, at least
+                          the documented floor) or to ``no_chatter`` when no peak stands out.
+``group``       optional held-out group label; default the operating condition
+                ``campaign/design/glass/speed/arm force`` (modal tests:
+                ``campaign/design/modal``): repeated runs at one condition share its
+                systematic error, so the condition, not the run, is the independent unit a
+                held-out check needs (docs/reconcile.md).
 
 The reference campaigns (``../shared/reference/chatter_measurements.csv`` and
 ``component_modes*.csv``) convert with :func:`convert_reference`.
@@ -65,6 +70,7 @@ __all__ = [
     "default_sigma_hz",
     "peak_from_record",
     "read_measurements",
+    "record_peak",
     "validate_measurements",
 ]
 
@@ -226,7 +232,7 @@ def validate_measurements(
         axes = [c for c in rec.columns if c != "time_s"]
         if "time_s" not in rec.columns or not 1 <= len(axes) <= 3:
             raise _fail(int(rows[i]), "record_path", "columns time_s + 1-3 axes", list(rec.columns))
-        peak = peak_from_record(rec["time_s"].to_numpy(float), rec[axes].to_numpy(float))
+        peak = record_peak(rec["time_s"].to_numpy(float), rec[axes].to_numpy(float))
         if peak is None:
             out.loc[i, "kind"] = "no_chatter"
         else:
@@ -251,7 +257,9 @@ def validate_measurements(
     out["sigma_hz"] = sigma
     group = _text(frame, "group")
     default_group = out["campaign"] + "/" + out["design"].replace("", "baseline") + "/"
-    default_group = default_group + np.where(modal, "modal", out["glass"])
+    condition = (out["glass"] + "/" + out["speed_rad_s"].map("{:g}".format)
+                 + out["arm_force_n"].map(lambda f: "" if np.isnan(f) else f"/{f:g}"))
+    default_group = default_group + np.where(modal, "modal", condition)
     out["group"] = np.where(group == "", default_group, group)
     return out[list(SCHEMA_COLUMNS)]
 
@@ -396,3 +404,59 @@ def peak_from_record(
     lo, hi = max(k - 2, 0), min(k + 3, len(freq))
     magnitude = float(math.sqrt(np.sum(power[lo:hi]) * df))
     return {"peak_hz": peak, "sigma_hz": 0.5 * df, "magnitude_m_s2": magnitude}
+
+
+#: A record is split into this many sub-records (each at least :data:`MIN_SUBRECORD_S`
+#: long) for the scatter of its peak.
+RECORD_SPLITS = 4
+MIN_SUBRECORD_S = 2.0
+
+
+def record_peak(time_s: np.ndarray, accel: np.ndarray,
+                band_hz: tuple[float, float] = (1.0, 100.0),
+                min_prominence: float = 10.0) -> dict | None:
+    """The dominant chatter peak of a record, with its uncertainty from the record itself.
+
+    ``peak_hz`` and ``magnitude_m_s2`` are :func:`peak_from_record`'s on the whole record.
+    ``sigma_hz`` is the largest of
+
+    * the **scatter** of the peak over the record: the sample standard deviation of the
+      peaks of :data:`RECORD_SPLITS` consecutive sub-records (fewer when the record is
+      shorter than ``RECORD_SPLITS x MIN_SUBRECORD_S``; sub-records without a standing-out
+      peak are skipped; none when fewer than two remain). A peak that wanders over the
+      stroke, or jumps between two modes, shows here;
+    * the **resolution**: half a frequency bin of the whole record's spectrum;
+    * the **floor** ``max(0.5 Hz, 3 %)`` (:func:`default_sigma_hz`, the documented default of
+      a chatter peak): half a Welch bin (0.06 Hz for an 8 s record) is far tighter than the
+      spread of real chatter peaks between rig runs (the reference's wet peaks: 11.54 and
+      10.99 Hz, 5 %; 68 and 70 Hz, 3 %), which a single record cannot show.
+
+    ``sigma_source`` says which one it is; ``subrecord_peaks_hz`` lists the sub-records'
+    peaks. None when the whole record has no standing-out peak (a quiet run).
+    """
+    peak = peak_from_record(time_s, accel, band_hz, min_prominence)
+    if peak is None:
+        return None
+    t = np.asarray(time_s, dtype=float)
+    a = np.asarray(accel, dtype=float)
+    duration = float(t[-1] - t[0])
+    k = int(min(RECORD_SPLITS, duration // MIN_SUBRECORD_S))
+    subs = []
+    if k >= 2:
+        edges = np.linspace(0, t.size, k + 1).astype(int)
+        for lo, hi in zip(edges[:-1], edges[1:], strict=True):
+            try:
+                sub = peak_from_record(t[lo:hi], a[lo:hi], band_hz, min_prominence)
+            except InvalidParameter:  # a sub-record too short for the band
+                sub = None
+            if sub is not None:
+                subs.append(sub["peak_hz"])
+    scatter = float(np.std(subs, ddof=1)) if len(subs) >= 2 else math.nan
+    candidates = {"floor": default_sigma_hz("chatter_peak", peak["peak_hz"]),
+                  "resolution": peak["sigma_hz"]}
+    if math.isfinite(scatter):
+        candidates["scatter"] = scatter
+    source = max(candidates, key=candidates.get)
+    return {**peak, "sigma_hz": candidates[source], "sigma_source": source,
+            "resolution_hz": peak["sigma_hz"], "scatter_hz": scatter,
+            "subrecord_peaks_hz": subs}

@@ -3,8 +3,8 @@
 Why each step is the way it is:
 
 1. **Calibrate** the base model's uncertain parameters (bounded least squares on the
-   likelihood of :mod:`studies.reconcile._likelihood`, several starts: the pairing of peaks
-   with modes makes the objective multi-modal).
+   robust likelihood of :mod:`studies.reconcile._likelihood`, several starts: the pairing of
+   peaks with modes makes the objective multi-modal).
 2. **Localise**: a model can be wrong on average yet right where it matters, or the other way
    round; the standardised residuals are tested against every condition (Kruskal-Wallis for
    categories, Spearman for numbers), Holm-corrected, so the report says *where* it is wrong.
@@ -12,14 +12,33 @@ Why each step is the way it is:
    base model, on the boundary, so the likelihood-ratio statistic follows the mixture
    1/2 chi2_0 + 1/2 chi2_1; p-values are Holm-corrected across candidates, and (optionally)
    the leader's is replaced by a parametric-bootstrap one drawn from the fitted null model.
-   Every candidate is also confirmed on held-out condition groups (GroupKFold).
+   Significant candidates are confirmed on held-out condition groups (GroupKFold). When no
+   single effect can be named (none passes, two explain the data alike, or the leader's
+   rival fails the held-out check), **pairs** are tested: both strengths free, the
+   chi-bar-squared mixture of two boundary parameters, Holm over singles and pairs
+   together, and each member must add significantly to the other alone (at ``alpha / 2``
+   each). Under the global null the two stages together reject with probability at most
+   ``2 alpha`` in the worst case; a false member of a pair must also pass its test given
+   the other; the benchmark's null draws measure the rate.
 4. **Decide**: name an effect only if significant, better on held-out groups than the
-   current model, and ahead of every other candidate by ``min_delta_aic`` (all candidates
-   add one parameter, so dAIC = difference of statistics); else "ambiguous" (with the
-   measurement that would separate the two), "unexplained" (a gap no candidate closes:
-   goodness of fit or localised structure remains, or the in-sample leader fails the
-   held-out check) or "none".
+   current model *on at least two independent condition groups* (else ``insufficient_data``:
+   the evidence rests on one group), ahead of every other candidate by ``min_delta_aic``
+   (else ``ambiguous``, or ``unexplained`` when the rival fails the held-out check), and
+   **not confounded**: when the strength trades off against a calibration parameter (the
+   strength's squared multiple correlation with the other free parameters, from the
+   Gauss-Newton information, >= ``max_r2``, and that trade-off leaves it loose: a marginal
+   95 % half-width of at least half the estimate, a flat profile) the verdict is
+   ``confounded``, naming the parameter. Candidates that do not pass but are confounded in
+   the same sense (or move no observation at all) are listed as ``undetectable`` by this
+   campaign, whatever the verdict, with the measurement that would expose the first. Every such verdict names the measurement that would decide, chosen by the
+   expected discrimination it computes (:mod:`studies.reconcile.discrimination`).
+   ``unexplained`` also when a gap remains (goodness of fit or localised structure).
 5. **Repeat** with the named effect added, until nothing more passes.
+
+Around the decision, for an emulator (a model with ``refine``): after each decision the
+emulator refines its grid where its estimated error is large at the fitted points and the
+decision is made again (at most ``max_refine_passes`` times); the final fit of a named
+effect, and ``gap_after``, are then confirmed by the exact model (``direct_predict``).
 """
 
 from __future__ import annotations
@@ -37,14 +56,14 @@ from scipy import stats
 from scipy.optimize import least_squares
 
 from chatter import InvalidParameter
-from studies.reconcile._likelihood import Terms, chibar_p_value, holm, terms
+from studies.reconcile._likelihood import OUTLIER_FRACTION, Terms, chibar_p_value, holm, terms
 from studies.reconcile.model import CachedModel, ForwardModel
 
 logger = logging.getLogger(__name__)
 
 __all__ = ["Fit", "ReconcileOptions", "calibrate", "localise", "profile_interval", "reconcile"]
 
-VERDICTS = ("named", "ambiguous", "unexplained", "none")
+VERDICTS = ("named", "confounded", "ambiguous", "unexplained", "insufficient_data", "none")
 _CATEGORICAL = ("campaign", "design", "glass", "kind")
 _NUMERIC = ("speed_rad_s", "arm_force_n", "neck_width_mm", "neck_height_mm")
 
@@ -59,7 +78,12 @@ class ReconcileOptions:
     ``n_folds`` held-out group folds; ``n_bootstrap`` parametric-bootstrap replicates for
     the leading candidate (0 = asymptotic mixture only); ``max_effects`` rounds of step 5;
     ``heldout_all`` cross-validates every candidate, not only the significant ones (which
-    are the only ones the decision needs).
+    are the only ones the decision needs); ``max_r2`` the squared multiple correlation of a
+    strength with the calibration parameters from which it counts as confounded;
+    ``pairs`` tests pairs of effects when no single one passes; ``max_refine_passes`` how
+    often an emulator may refine its grid and the decision be made again; ``confirm``
+    confirms a named fit by the exact model when the model offers ``direct_predict``;
+    ``min_groups`` the independent held-out condition groups a named effect must improve.
     """
 
     alpha: float = 0.01
@@ -71,16 +95,22 @@ class ReconcileOptions:
     max_effects: int = 2
     seed: int = 0
     heldout_all: bool = False
+    max_r2: float = 0.9
+    pairs: bool = True
+    max_refine_passes: int = 3
+    confirm: bool = True
+    min_groups: int = 2
 
     def __post_init__(self) -> None:
-        for name in ("alpha", "alpha_gof"):
+        for name in ("alpha", "alpha_gof", "max_r2"):
             v = getattr(self, name)
             if not 0.0 < v < 1.0:
                 raise InvalidParameter(f"{name}: expected 0 < {name} < 1, got {v}")
         if not self.min_delta_aic >= 0:
             raise InvalidParameter(f"min_delta_aic: expected >= 0, got {self.min_delta_aic}")
         for name, low in (("n_starts", 1), ("n_folds", 2), ("n_bootstrap", 0),
-                          ("max_effects", 1), ("seed", 0)):
+                          ("max_effects", 1), ("seed", 0), ("max_refine_passes", 0),
+                          ("min_groups", 1)):
             v = getattr(self, name)
             if not isinstance(v, int | np.integer) or v < low:
                 raise InvalidParameter(f"{name}: expected an integer >= {low}, got {v!r}")
@@ -91,7 +121,9 @@ class Fit:
     """A calibrated model: parameter values, effect strengths and their 95 % intervals.
 
     ``intervals`` are Wald intervals from the Gauss-Newton information at the optimum,
-    clipped to the bounds (a strength on its bound gets a one-sided interval).
+    clipped to the bounds (a strength on its bound gets a one-sided interval);
+    ``information`` that information (free names x free names, unit-cube coordinates),
+    from which :meth:`confounding` reads how far a strength trades off against the others.
     """
 
     effects: tuple[str, ...]
@@ -100,6 +132,40 @@ class Fit:
     nll: float
     n_free: int
     intervals: dict[str, tuple[float, float]] = field(default_factory=dict)
+    names: tuple[str, ...] = ()
+    information: np.ndarray | None = field(default=None, repr=False, compare=False)
+    bounds: dict[str, tuple[float, float]] = field(default_factory=dict, repr=False)
+
+    def confounding(self, name: str) -> dict:
+        """How far strength ``name`` is confounded with the other free parameters.
+
+        ``r2``: its squared multiple correlation with them, ``1 - 1 / (I_ss (I^-1)_ss)``
+        (the share of its information lost when the others are free too; 1 = a flat
+        profile); ``with``: the parameter most correlated with it (the posterior
+        correlation from ``I^-1``); ``correlation``: that correlation. ``r2`` is None when
+        the data carry no information on the strength at all.
+        """
+        if self.information is None or name not in self.names:
+            return {"r2": None, "with": None, "correlation": None}
+        info = self.information
+        j = self.names.index(name)
+        if not info[j, j] > 1e-12 * max(1.0, float(np.max(np.abs(np.diag(info))))):
+            return {"r2": None, "with": None, "correlation": None, "uninformed": True}
+        cov = np.linalg.pinv(info)
+        r2 = float(np.clip(1.0 - 1.0 / (info[j, j] * cov[j, j]), 0.0, 1.0)) \
+            if cov[j, j] > 0 else 1.0
+        best, corr = None, 0.0
+        for k, other in enumerate(self.names):
+            if k == j or not (cov[k, k] > 0 and cov[j, j] > 0):
+                continue
+            c = float(cov[j, k] / math.sqrt(cov[j, j] * cov[k, k]))
+            if abs(c) > abs(corr):
+                best, corr = other, c
+        low, high = self.bounds.get(name, (0.0, 1.0))
+        half = 1.96 * math.sqrt(max(cov[j, j], 0.0)) * (high - low)
+        value = self.strengths.get(name, self.params.get(name, 0.0))
+        return {"r2": r2, "with": best, "correlation": corr,
+                "relative_halfwidth": half / value if value > 0 else math.inf}
 
     @property
     def values(self) -> dict[str, float]:
@@ -169,7 +235,10 @@ def _solve(problem: _Problem, starts: Sequence[Mapping[str, float]]) -> Fit:
                                       strict=True):
         intervals[name] = (float(max(lo, value - 1.96 * s)), float(min(hi, value + 1.96 * s)))
     return Fit(effects=problem.effects, params=params, strengths=strengths,
-               nll=float(best.cost), n_free=len(x), intervals=intervals)
+               nll=float(best.cost), n_free=len(x), intervals=intervals,
+               names=problem.names, information=jac.T @ jac,
+               bounds={n: (float(lo), float(hi)) for n, lo, hi in
+                       zip(problem.names, problem.low, problem.high, strict=True)})
 
 
 def calibrate(
@@ -266,20 +335,36 @@ def localise(data: pd.DataFrame, freq_std: np.ndarray, alpha: float = 0.01) -> l
     return results
 
 
+def _counted(data: pd.DataFrame) -> np.ndarray:
+    """Rows whose agreement counts: every row but calibration targets (a value a constant of
+    the model was fitted to agrees by construction and validates nothing)."""
+    if "calibration_target" not in data.columns:
+        return np.ones(len(data), dtype=bool)
+    flag = data["calibration_target"].fillna("").astype(str).str.strip()
+    return (flag == "").to_numpy()
+
+
 def _gap(t: Terms, data: pd.DataFrame, heldout: Mapping[str, float] | None = None) -> dict:
-    freq = ~np.isnan(t.freq_std)
+    counted = _counted(data)
+    freq = ~np.isnan(t.freq_std) & counted
     resid_hz = (data["value_hz"].to_numpy(dtype=float) - t.paired_hz)[freq]
-    stab = ~np.isnan(t.agree)
+    resid_hz = resid_hz[np.isfinite(resid_hz)]
+    stab = ~np.isnan(t.agree) & counted
+    n_terms = int(freq.sum() + stab.sum())
+    deviance = float(np.sum(t.freq_dev[freq]) + np.sum(t.stab_dev[stab]))
     out = {
-        "rmse_hz": float(np.sqrt(np.nanmean(resid_hz**2))) if resid_hz.size else math.nan,
+        "rmse_hz": float(np.sqrt(np.mean(resid_hz**2))) if resid_hz.size else math.nan,
         "chi2_per_n": float(np.mean(t.freq_std[freq] ** 2)) if freq.any() else math.nan,
         "stability_agreement": float(np.mean(t.agree[stab])) if stab.any() else math.nan,
         "stability_deviance": float(np.sum(t.stab_dev[stab])),
+        "deviance_per_n": deviance / n_terms if n_terms else math.nan,
+        "n_outliers": int(np.nansum(t.outlier[freq])),
         "n_frequency": int(freq.sum()),
         "n_stability": int(stab.sum()),
+        "n_calibration_targets": int((~counted).sum()),
     }
     if heldout is not None:
-        out.update(heldout)
+        out.update({k: v for k, v in heldout.items() if k != "group_deviance"})
     return out
 
 
@@ -302,6 +387,11 @@ def _folds(data: pd.DataFrame, n_folds: int) -> list[tuple[np.ndarray, np.ndarra
     return out
 
 
+def _same_terms(a: Terms, b: Terms) -> bool:
+    return all(np.array_equal(x, y, equal_nan=True) for x, y in (
+        (a.paired_hz, b.paired_hz), (a.freq_std, b.freq_std), (a.stab_dev, b.stab_dev)))
+
+
 def uninformed_in_folds(model: CachedModel, data: pd.DataFrame, folds,
                         values: Mapping[str, float]) -> list[dict]:
     """The calibration parameters each held-out fold's training rows cannot inform.
@@ -309,72 +399,102 @@ def uninformed_in_folds(model: CachedModel, data: pd.DataFrame, folds,
     Why: a fold's refit sets its parameters from its training rows only; a parameter that
     moves none of their likelihood terms (e.g. ``friction_wet`` when the fold holds out every
     wet run) stays where the refit starts, and that fold's held-out error measures the start,
-    not the model (docs/reconcile.md, "Not done"). Test: move each parameter from ``values``
-    to its farther bound and see whether any training term (paired frequency, its
-    standardised residual, the stability deviance) changes. Returns one entry per fold with
-    such parameters: ``fold``, ``heldout_groups``, ``uninformed``; empty when every fold
-    informs every parameter.
+    not the model. Test: move each parameter from ``values`` to its farther bound and see
+    whether any training term (paired frequency, its standardised residual, the stability
+    deviance) changes. Returns one entry per fold with such parameters: ``fold``,
+    ``heldout_groups``, ``uninformed``, and ``affects_heldout`` (those of them that move the
+    held-out rows' terms: the fold then cannot judge its held-out groups); empty when every
+    fold informs every parameter.
     """
     out = []
     spec = model.calibration_parameters
     for i, (train, test) in enumerate(folds):
         problem = _Problem(model, data.iloc[train], ())
+        held = _Problem(model, data.iloc[test], ())
         x0 = problem.to_x(values)
-        t0 = problem.terms_at(x0)
-        blind = []
+        t0, h0 = problem.terms_at(x0), held.terms_at(x0)
+        blind, acting = [], []
         for j, name in enumerate(problem.param_names):
             lo, hi = spec[name][0], spec[name][1]
             x = x0.copy()
             x[j] = lo if abs(x0[j] - lo) > abs(x0[j] - hi) else hi
-            t = problem.terms_at(x)
-            if all(np.array_equal(a, b, equal_nan=True) for a, b in (
-                    (t0.paired_hz, t.paired_hz), (t0.freq_std, t.freq_std),
-                    (t0.stab_dev, t.stab_dev))):
+            if _same_terms(t0, problem.terms_at(x)):
                 blind.append(name)
+                if not _same_terms(h0, held.terms_at(x)):
+                    acting.append(name)
         if blind:
-            out.append({"fold": i, "uninformed": blind, "heldout_groups": sorted(
-                set(data.iloc[test]["group"].astype(str)))})
+            out.append({"fold": i, "uninformed": blind, "affects_heldout": acting,
+                        "heldout_groups": sorted(set(data.iloc[test]["group"].astype(str)))})
+    return out
+
+
+def _informative_groups(data: pd.DataFrame, folds, fold_checks: list[dict]) -> set[str]:
+    """Held-out groups whose fold's training rows inform every parameter acting on them."""
+    bad = {c["fold"] for c in fold_checks if c["affects_heldout"]}
+    out: set[str] = set()
+    for i, (_, test) in enumerate(folds):
+        if i not in bad:
+            out |= set(data.iloc[test]["group"].astype(str))
     return out
 
 
 def _heldout(model: CachedModel, data: pd.DataFrame, effects: Sequence[str],
              start: Mapping[str, float], folds,
-             fallback: Mapping[str, float] | None = None) -> dict[str, float]:
-    """Held-out errors over condition-group folds.
+             fallback: Mapping[str, float] | None = None) -> dict:
+    """Held-out errors over condition-group folds (calibration targets not scored).
 
     Each fold refits from the full-data optimum ``start`` and, when given, from ``fallback``
-    (the current model, new strength 0): a fold whose data move the optimum across a
-    pairing switch then still finds the nested solution.
+    (the current model, new strengths 0): a fold whose data move the optimum across a
+    pairing switch then still finds the nested solution. ``group_deviance`` maps each
+    held-out group to the summed deviance of its rows (for the independent-groups check).
     """
     starts = [start] if fallback is None else [start, fallback]
     sq_hz, chi2, dev, n_freq, n_terms = 0.0, 0.0, 0.0, 0, 0
+    groups: dict[str, float] = {}
+    counted = _counted(data)
     for train, test in folds:
         train_data, test_data = data.iloc[train], data.iloc[test]
         problem = _Problem(model, train_data, effects)
         fit = _solve(problem, starts)
         t = problem.terms_at(problem.to_x(fit.values), test_data)
-        f = ~np.isnan(t.freq_std)
+        keep = counted[test]
+        f = ~np.isnan(t.freq_std) & keep
         resid = (test_data["value_hz"].to_numpy(dtype=float) - t.paired_hz)[f]
         resid = np.where(np.isnan(resid), 0.0, resid)
         sq_hz += float(np.sum(resid**2))
         chi2 += float(np.sum(t.freq_std[f] ** 2))
-        s = ~np.isnan(t.stab_dev)
-        dev += float(np.sum(t.freq_std[f] ** 2) + np.sum(t.stab_dev[s]))
+        s = ~np.isnan(t.stab_dev) & keep
+        row_dev = np.where(f, np.nan_to_num(t.freq_dev), 0.0) + np.where(
+            s, np.nan_to_num(t.stab_dev), 0.0)
+        dev += float(np.sum(row_dev))
+        for g, d in zip(test_data["group"].astype(str), row_dev, strict=True):
+            groups[g] = groups.get(g, 0.0) + float(d)
         n_freq += int(f.sum())
         n_terms += int(f.sum() + s.sum())
     if not folds:
         return {"heldout_rmse_hz": math.nan, "heldout_chi2_per_n": math.nan,
-                "heldout_deviance_per_n": math.nan}
+                "heldout_deviance_per_n": math.nan, "heldout_excess_deviance_per_n": math.nan,
+                "group_deviance": {}}
+    per_n = dev / n_terms if n_terms else math.nan
     return {
         "heldout_rmse_hz": math.sqrt(sq_hz / n_freq) if n_freq else math.nan,
         "heldout_chi2_per_n": chi2 / n_freq if n_freq else math.nan,
-        "heldout_deviance_per_n": dev / n_terms if n_terms else math.nan,
+        "heldout_deviance_per_n": per_n,
+        # the gap itself: above what a correct model scores (1 per frequency term, about
+        # 0 per confidently right stability term)
+        "heldout_excess_deviance_per_n": per_n - n_freq / n_terms if n_terms else math.nan,
+        "group_deviance": groups,
     }
 
 
-def _candidate_starts(model: CachedModel, base: Fit, name: str) -> list[dict[str, float]]:
-    high = model.effects[name].max_strength
-    return [{**base.values, name: f * high} for f in (0.0, 0.4)]
+def _candidate_starts(model: CachedModel, base: Fit, names: Sequence[str]
+                      ) -> list[dict[str, float]]:
+    """Starts of a refit with ``names`` free: each at 0 and at 40 % of its bound (so the
+    nested fit can only improve on ``base``)."""
+    levels = itertools.product((0.0, 0.4), repeat=len(names))
+    return [{**base.values, **{n: f * model.effects[n].max_strength
+                               for n, f in zip(names, combo, strict=True)}}
+            for combo in levels]
 
 
 def _bootstrap_p(model: CachedModel, data: pd.DataFrame, null: Fit, name: str,
@@ -394,7 +514,7 @@ def _bootstrap_p(model: CachedModel, data: pd.DataFrame, null: Fit, name: str,
         draw["group"] = data["group"].to_numpy()
         f0 = _solve(_Problem(model, draw, null.effects), [null.values])
         f1 = _solve(_Problem(model, draw, null.effects + (name,)),
-                    _candidate_starts(model, null, name))
+                    _candidate_starts(model, null, (name,)))
         exceed += int(2.0 * max(f0.nll - f1.nll, 0.0) >= statistic)
     return (1 + exceed) / (n_bootstrap + 1)
 
@@ -439,60 +559,29 @@ class _Fixed(_Problem):
         return params, {**strengths, **self.fixed}
 
 
+def _fixed_fit(model: CachedModel, data: pd.DataFrame, start: Fit, fixed: Mapping[str, float]
+               ) -> Fit:
+    """The calibration refitted with the strengths ``fixed`` (a point on a profile)."""
+    problem = _Problem(model, data, tuple(e for e in start.effects if e not in fixed))
+    fit = _solve(_Fixed(problem, fixed), [start.values])
+    return Fit(effects=tuple(start.effects) + tuple(e for e in fixed if e not in start.effects),
+               params=fit.params, strengths={**fit.strengths, **fixed}, nll=fit.nll,
+               n_free=fit.n_free, intervals=fit.intervals)
+
+
 def _gof_p(t: Terms, n_free: int) -> float:
-    f = t.freq_std[~np.isnan(t.freq_std)]
-    if f.size == 0:
+    """Goodness of fit under the robust likelihood: a chi2 test of the rows the Gaussian part
+    explains and a binomial test of the number of outlying rows against the mixture's
+    outlier share, combined by Bonferroni (either failing says a gap remains)."""
+    f = ~np.isnan(t.freq_dev)
+    if not f.any():
         return 1.0
-    return float(stats.chi2.sf(float(np.sum(f**2)), max(1, f.size - n_free)))
-
-
-def _separating_measurement(model: CachedModel, data: pd.DataFrame, fit_a: Fit,
-                            fit_b: Fit) -> dict:
-    """The condition (within the measured ranges) where the two fitted models differ most."""
-    operating = data[data["kind"] != "modal_test"]
-    cols = ["design", "glass", "speed_rad_s", "arm_force_n"]
-    if getattr(model.model, "expensive_conditions", False):
-        # an emulator builds FE grids per new condition: stay on the measured ones
-        grid = operating[cols].drop_duplicates().reset_index(drop=True)
-    else:
-        grid_cols = {}
-        for col in cols:
-            values = operating[col].dropna().unique().tolist()
-            if col in ("speed_rad_s", "arm_force_n") and values:
-                lo, hi = min(values), max(values)
-                values = sorted(set(values) | {lo, hi, 0.5 * lo, 1.5 * hi})
-            grid_cols[col] = values or [np.nan]
-        rows = [dict(zip(grid_cols, combo, strict=True))
-                for combo in itertools.product(*grid_cols.values())]
-        grid = pd.DataFrame(rows)
-    first = operating.iloc[0] if len(operating) else data.iloc[0]
-    for col in ("neck_width_mm", "neck_height_mm", "shoulder_edge_mm"):
-        grid[col] = grid["design"].map(
-            operating.groupby("design")[col].first()).fillna(first[col])
-    grid["friction_coefficient"] = np.nan
-    grid["kind"] = "operating"
-    modal = data[data["kind"] == "modal_test"]
-    grid = pd.concat([grid, modal[grid.columns.intersection(modal.columns).tolist()
-                                  + ["component", "mode"]]], ignore_index=True)
-    pa = model.predict(grid, fit_a.params, fit_a.strengths)
-    pb = model.predict(grid, fit_b.params, fit_b.strengths)
-    is_modal = (grid["kind"] == "modal_test").to_numpy()
-    fa = np.where(is_modal, pa["frequency_hz"], pa.get("least_stable_frequency_hz",
-                                                        pa["dominant_frequency_hz"]))
-    fb = np.where(is_modal, pb["frequency_hz"], pb.get("least_stable_frequency_hz",
-                                                        pb["dominant_frequency_hz"]))
-    diff = np.abs(np.asarray(fa, float) - np.asarray(fb, float))
-    flips = (pa["instability_index"].to_numpy() > 0) != (pb["instability_index"].to_numpy() > 0)
-    score = np.where(np.isnan(diff), 0.0, diff) + 100.0 * flips
-    i = int(np.argmax(score))
-    cond = {k: (v.item() if hasattr(v, "item") else v) for k, v in grid.iloc[i].items()
-            if isinstance(v, str) or pd.notna(v)}
-    return {
-        "conditions": cond,
-        "frequency_hz": {fit_a.effects[-1]: _num(fa[i]), fit_b.effects[-1]: _num(fb[i])},
-        "stability_differs": bool(flips[i]),
-        "difference_hz": _num(diff[i]),
-    }
+    inlier = f & (t.outlier == 0)
+    p_chi2 = float(stats.chi2.sf(float(np.sum(t.freq_dev[inlier])),
+                                 max(1, int(inlier.sum()) - n_free))) if inlier.any() else 1.0
+    n_out = int(np.sum(f & (t.outlier == 1)))
+    p_out = float(stats.binom.sf(n_out - 1, int(f.sum()), OUTLIER_FRACTION)) if n_out else 1.0
+    return min(1.0, 2.0 * min(p_chi2, p_out))
 
 
 def _timings(cached: CachedModel, total: float, stats_model: Mapping) -> dict:
@@ -527,6 +616,343 @@ def _prepare(model: CachedModel, measurements: pd.DataFrame) -> tuple[pd.DataFra
     return data.loc[~unknown].reset_index(drop=True), ignored
 
 
+# --------------------------------------------------------------------------------------------
+# one decision: candidates, pairs, verdict
+
+
+@dataclass
+class _Context:
+    """What every step of one decision shares."""
+
+    model: CachedModel
+    data: pd.DataFrame
+    options: ReconcileOptions
+    folds: list
+    informative: set[str]
+
+
+def _label(names: Sequence[str]) -> str:
+    return "+".join(names)
+
+
+def _evaluate(ctx: _Context, current: Fit, current_heldout: dict, table: list[dict],
+              fits: dict[str, Fit]) -> None:
+    """Held-out check, independent groups and the pass flags of every significant row."""
+    for c in table:
+        if c["significant"] or ctx.options.heldout_all:
+            fit = fits[c["name"]]
+            zero = {e: 0.0 for e in c["effects"]}
+            held = _heldout(ctx.model, ctx.data, fit.effects, fit.values, ctx.folds,
+                            fallback={**current.values, **zero})
+            groups = held.pop("group_deviance")
+            base_groups = current_heldout.get("group_deviance", {})
+            improved = sorted(g for g in ctx.informative & set(groups)
+                              if groups[g] < base_groups.get(g, math.inf) - 1e-9)
+            c.update(held)
+            c["improves_heldout"] = bool(
+                held["heldout_deviance_per_n"] < current_heldout["heldout_deviance_per_n"])
+            c["groups_improved"] = improved
+            c["n_informative_groups"] = len(ctx.informative)
+        else:
+            c.update({"heldout_rmse_hz": None, "heldout_chi2_per_n": None,
+                      "heldout_deviance_per_n": None, "heldout_excess_deviance_per_n": None,
+                      "improves_heldout": None,
+                      "groups_improved": None, "n_informative_groups": len(ctx.informative)})
+        enough = len(c["groups_improved"] or ()) >= ctx.options.min_groups
+        c["passes"] = bool(c["significant"] and c["improves_heldout"] and enough)
+        c["insufficient"] = bool(c["significant"] and not c["passes"] and (
+            len(ctx.informative) < ctx.options.min_groups
+            or (c["improves_heldout"] and not enough)))
+        c["confounded"] = any(_is_confounded(v, ctx.options) for v in c["confounding"].values())
+
+
+#: A confounded strength's marginal 95 % half-width is at least this share of its estimate:
+#: a strong trade-off that the data still pin down (a narrow profile) is not confounding.
+LOOSE_HALFWIDTH = 0.5
+
+
+def _is_confounded(conf: Mapping, options: ReconcileOptions) -> bool:
+    """The strength trades off against another parameter (``r2 >= max_r2``) and is left
+    loose by it (marginal half-width >= :data:`LOOSE_HALFWIDTH` of the estimate)."""
+    r2 = conf.get("r2")
+    return bool(r2 is not None and r2 >= options.max_r2
+                and conf.get("relative_halfwidth", math.inf) >= LOOSE_HALFWIDTH)
+
+
+def _confounding_of(fit: Fit, names: Sequence[str]) -> dict[str, dict]:
+    return {n: fit.confounding(n) for n in names}
+
+
+def _singles(ctx: _Context, current: Fit, remaining: Sequence[str], round_no: int
+             ) -> tuple[list[dict], dict[str, Fit]]:
+    table, fits = [], {}
+    for name in remaining:
+        fit = _solve(_Problem(ctx.model, ctx.data, current.effects + (name,)),
+                     _candidate_starts(ctx.model, current, (name,)))
+        fits[name] = fit
+        statistic = 2.0 * max(current.nll - fit.nll, 0.0)
+        conf = _confounding_of(fit, (name,))
+        table.append({
+            "name": name, "effects": [name],
+            "statistic": statistic,
+            "p_value": chibar_p_value(statistic),
+            "strength": fit.strengths[name],
+            "strength_interval": list(fit.intervals[name]),
+            "unit": ctx.model.effects[name].unit,
+            "confounding": conf,
+            "confounded_with": conf[name].get("with"),
+            "r2": conf[name].get("r2"),
+        })
+    opts = ctx.options
+    if opts.n_bootstrap and table:
+        lead = max(table, key=lambda c: c["statistic"])
+        if lead["statistic"] > 0:
+            lead["p_bootstrap"] = _bootstrap_p(
+                ctx.model, ctx.data, current, lead["name"], lead["statistic"],
+                opts.n_bootstrap, opts.seed + 7919 * round_no)
+            lead["p_asymptotic"] = lead["p_value"]
+            lead["p_value"] = lead["p_bootstrap"]
+    _adjust(table, table, opts.alpha)
+    return table, fits
+
+
+def _adjust(table: list[dict], family: list[dict], alpha: float) -> None:
+    """Holm-adjusted p-values of ``table``'s rows within ``family`` (which contains them)."""
+    adjusted = holm(np.array([c["p_value"] for c in family]))
+    by_id = {id(c): float(p) for c, p in zip(family, adjusted, strict=True)}
+    best_stat = max(c["statistic"] for c in table)
+    for c in table:
+        c["p_holm"] = by_id[id(c)]
+        c["delta_aic"] = best_stat - c["statistic"]
+        c["significant"] = bool(c["p_holm"] < alpha and c.get("supported", True))
+
+
+def _pairs(ctx: _Context, current: Fit, remaining: Sequence[str], singles: list[dict],
+           single_fits: dict[str, Fit]) -> tuple[list[dict], dict[str, Fit]]:
+    """Every pair of the remaining effects, both strengths free (module docstring)."""
+    table, fits = [], {}
+    alpha = ctx.options.alpha
+    for a, b in itertools.combinations(remaining, 2):
+        fit = _solve(_Problem(ctx.model, ctx.data, current.effects + (a, b)),
+                     _candidate_starts(ctx.model, current, (a, b)))
+        name = _label((a, b))
+        fits[name] = fit
+        statistic = 2.0 * max(current.nll - fit.nll, 0.0)
+        # each member must add to the other alone: the data support both
+        given = {a: 2.0 * max(single_fits[b].nll - fit.nll, 0.0),
+                 b: 2.0 * max(single_fits[a].nll - fit.nll, 0.0)}
+        p_given = {k: chibar_p_value(v) for k, v in given.items()}
+        table.append({
+            "name": name, "effects": [a, b], "statistic": statistic,
+            "p_value": chibar_p_value(statistic, 2),
+            "strengths": {e: fit.strengths[e] for e in (a, b)},
+            "strength_intervals": {e: list(fit.intervals[e]) for e in (a, b)},
+            "statistic_given_other": given, "p_given_other": p_given,
+            "supported": bool(all(p < alpha / 2 for p in p_given.values())),
+            "confounding": _confounding_of(fit, (a, b)),
+        })
+    if table:
+        # Holm over singles and pairs together: the family grows by the pairs
+        family = [dict(c) for c in singles] + table
+        _adjust(table, family, alpha)
+    return table, fits
+
+
+def _choose(ctx: _Context, table: list[dict]) -> dict:
+    """The outcome of one table: ``accept`` (the row), or a verdict with its detail."""
+    ordered = sorted(table, key=lambda c: -c["statistic"])
+    passing = [c for c in ordered if c["passes"]]
+    if not passing:
+        significant = [c for c in ordered if c["significant"]]
+        if significant and significant[0]["insufficient"]:
+            return {"verdict": "insufficient_data", "row": significant[0]}
+        return {"verdict": None}
+    best = passing[0]
+    rivals = [c for c in ordered if c["name"] != best["name"]
+              and c["statistic"] > best["statistic"] - ctx.options.min_delta_aic]
+    failing = [c for c in rivals if not c["passes"]]
+    if failing:
+        # a rival fits the data as well or better but fails the held-out check: the
+        # evidence does not single out any effect
+        return {"verdict": "unexplained", "row": best,
+                "conflict": {"passing": best["name"], "failing_heldout": failing[0]["name"]}}
+    if rivals:
+        return {"verdict": "ambiguous", "row": best, "rival": rivals[0]}
+    if best["confounded"]:
+        return {"verdict": "confounded", "row": best}
+    return {"verdict": "accept", "row": best}
+
+
+@dataclass
+class _Decision:
+    base: Fit
+    base_heldout: dict
+    current: Fit
+    current_heldout: dict
+    accepted: list[str]
+    rounds: list[dict]
+    fits: list[Fit]
+    fold_checks: list[dict]
+    outcome: dict | None = None
+    outcome_fits: tuple = ()
+    unresolved: dict | None = None
+    family_size: int = 1
+
+
+def _decide(cached: CachedModel, data: pd.DataFrame, names: Sequence[str],
+            options: ReconcileOptions, folds) -> _Decision:
+    base = calibrate(cached, data, (), options)
+    fold_checks = uninformed_in_folds(cached, data, folds, base.values)
+    ctx = _Context(cached, data, options, folds, _informative_groups(data, folds, fold_checks))
+    base_heldout = _heldout(cached, data, (), base.values, folds)
+    dec = _Decision(base=base, base_heldout=base_heldout, current=base,
+                    current_heldout=base_heldout, accepted=[], rounds=[], fits=[base],
+                    fold_checks=fold_checks)
+    for round_no in range(options.max_effects):
+        remaining = [e for e in names if e not in dec.accepted]
+        if not remaining:
+            break
+        singles, fits = _singles(ctx, dec.current, remaining, round_no)
+        _evaluate(ctx, dec.current, dec.current_heldout, singles, fits)
+        dec.fits += list(fits.values())
+        record = {"round": round_no + 1, "given": list(dec.accepted),
+                  "candidates": sorted(singles, key=lambda c: -c["statistic"])}
+        dec.rounds.append(record)
+        dec.family_size = len(singles)
+        choice = _choose(ctx, singles)
+        if (choice["verdict"] != "accept" and not dec.accepted and options.pairs
+                and len(remaining) >= 2 and options.max_effects >= 2):
+            # no single effect can be named (none passes, or two explain the data alike, or
+            # the leader's rival fails the held-out check): perhaps both are there
+            pairs, pair_fits = _pairs(ctx, dec.current, remaining, singles, fits)
+            _evaluate(ctx, dec.current, dec.current_heldout, pairs, pair_fits)
+            dec.fits += list(pair_fits.values())
+            record["pairs"] = sorted(pairs, key=lambda c: -c["statistic"])
+            dec.family_size = len(singles) + len(pairs)
+            fits = {**fits, **pair_fits}
+            pair_choice = _choose(ctx, pairs)
+            if choice["verdict"] is None or pair_choice["verdict"] in ("accept", "confounded"):
+                choice = pair_choice
+        verdict = choice["verdict"]
+        if verdict is None:
+            break
+        row = choice["row"]
+        if verdict != "accept":
+            if dec.accepted:  # a first effect is established; the rest is reported only
+                dec.unresolved = {"verdict": verdict, "candidate": row["name"],
+                                  **({"rival": choice["rival"]["name"]}
+                                     if "rival" in choice else {}),
+                                  **({"conflict": choice["conflict"]}
+                                     if "conflict" in choice else {})}
+            else:
+                dec.outcome = choice
+                dec.outcome_fits = (fits[row["name"]],
+                                    fits[choice["rival"]["name"]] if "rival" in choice
+                                    else None)
+            break
+        dec.accepted += row["effects"]
+        dec.current = fits[row["name"]]
+        dec.current_heldout = {k: row[k] for k in (
+            "heldout_rmse_hz", "heldout_chi2_per_n", "heldout_deviance_per_n",
+            "heldout_excess_deviance_per_n")}
+        dec.current_heldout["group_deviance"] = _heldout(
+            cached, data, dec.current.effects, dec.current.values, folds)["group_deviance"] \
+            if round_no + 1 < options.max_effects else {}
+        if len(dec.accepted) >= options.max_effects:
+            break
+    return dec
+
+
+# --------------------------------------------------------------------------------------------
+# the report around a decision
+
+
+def _separating(cached: CachedModel, data: pd.DataFrame, fit_a: Fit, fit_b: Fit,
+                labels: tuple[str, str], alpha: float) -> dict:
+    from studies.reconcile.discrimination import separating_measurement
+
+    return separating_measurement(cached, data, fit_a, fit_b, labels, alpha=alpha)
+
+
+def _fit_label(fit: Fit) -> str:
+    active = {e: s for e, s in fit.strengths.items() if s > 0}
+    return ", ".join(f"{e} {s:.3g}" for e, s in active.items()) or "base model"
+
+
+def _undetectable(cached: CachedModel, data: pd.DataFrame, dec: _Decision,
+                  options: ReconcileOptions) -> list[dict]:
+    """Round-one candidates the campaign cannot tell from the calibration (confounded or not
+    seen at all), whatever the verdict: what this campaign could not have detected."""
+    if not dec.rounds:
+        return []
+    out = []
+    for c in dec.rounds[0]["candidates"]:
+        if c["passes"]:
+            continue
+        conf = c["confounding"][c["name"]]
+        if conf.get("uninformed"):
+            out.append({"effect": c["name"], "reason": "no observation of this campaign "
+                        "responds to it"})
+        elif _is_confounded(conf, options):
+            out.append({"effect": c["name"], "confounded_with": conf["with"],
+                        "correlation": conf["correlation"], "r2": conf["r2"],
+                        "reason": f"its strength trades off against {conf['with']}"})
+    return out
+
+
+def _confirm(cached: CachedModel, data: pd.DataFrame, dec: _Decision, base_terms: Terms,
+             heldout: dict, options: ReconcileOptions) -> dict | None:
+    """The final fit by the exact model (``direct_predict``): its gap, its statistic against
+    the base fit, and the emulator's error there."""
+    direct = getattr(cached.model, "direct_predict", None)
+    if direct is None or not dec.accepted or not options.confirm:
+        return None
+    fit = dec.current
+    scale = float(getattr(cached, "instability_scale_per_s", 1.0))
+    exact = direct(data, fit.params, fit.strengths)
+    t = terms(data, exact, scale)
+    emulated = cached.predict(data, fit.params, fit.strengths)
+    statistic = 2.0 * max(base_terms.nll() - t.nll(), 0.0)
+    p = min(1.0, chibar_p_value(statistic, min(len(dec.accepted), 2)) * dec.family_size)
+    operating = (data["kind"] != "modal_test").to_numpy()
+    freq_err = []
+    for fe, em in zip(exact["mode_frequencies_hz"][operating],
+                      emulated["mode_frequencies_hz"][operating], strict=True):
+        em = np.asarray(em, float)
+        freq_err += [float(np.min(np.abs(em - f))) for f in fe if em.size]
+    index_err = np.abs(exact["instability_index"].to_numpy(float)
+                       - emulated["instability_index"].to_numpy(float))[operating]
+    return {
+        "statistic_vs_base": statistic, "p_adjusted": p,
+        "confirmed": bool(p < options.alpha),
+        "gap_after": _gap(t, data, heldout),
+        "nll_direct": t.nll(),
+        "emulator_error_at_fit": {
+            "max_frequency_hz": max(freq_err, default=math.nan),
+            "max_instability_per_s": float(np.nanmax(index_err)) if index_err.size else math.nan,
+        },
+        "n_conditions": int(data.loc[operating].drop_duplicates(
+            ["design", "glass", "speed_rad_s", "arm_force_n"]).shape[0]),
+        "terms": t,
+    }
+
+
+def _calibration_rows(data: pd.DataFrame, before: Terms, after: Terms) -> list[dict]:
+    counted = _counted(data)
+    out = []
+    for i in np.flatnonzero(~counted):
+        r = data.iloc[i]
+        out.append({"row": int(i), "kind": r["kind"], "campaign": r.get("campaign"),
+                    "glass": r.get("glass") or None, "speed_rad_s": _num(r["speed_rad_s"]),
+                    "component": r.get("component") or None, "mode": _num(r["mode"]),
+                    "value_hz": _num(r["value_hz"]),
+                    "paired_before_hz": _num(before.paired_hz[i]),
+                    "paired_after_hz": _num(after.paired_hz[i]),
+                    "calibration_target": r["calibration_target"],
+                    "note": "a calibration target of the model: not counted as agreement"})
+    return out
+
+
 def reconcile(
     measurements: pd.DataFrame,
     model: ForwardModel,
@@ -536,11 +962,13 @@ def reconcile(
     """Run the whole workflow (module docstring); return a JSON-ready report dict.
 
     ``measurements`` in the schema of :mod:`studies.reconcile.measurements`; ``effects`` the
-    candidate names (default: all of ``model.effects``). Keys of the result: ``verdict``,
-    ``effect``, ``effects``, ``strength`` (value and interval), ``ambiguous_between``,
-    ``separating_measurement``, ``candidates`` (first round), ``rounds``, ``localisation``
-    (before and after), ``gap_before``, ``gap_after``, ``params_before``, ``params_after``,
-    ``ignored_rows``, ``timings_s``, ``options``.
+    candidate names (default: all of ``model.effects``). Keys of the result: ``verdict``
+    (one of :data:`VERDICTS`), ``effect``, ``effects``, ``strength`` (value and interval),
+    ``confounded``, ``insufficient``, ``ambiguous_between``, ``separating_measurement``,
+    ``undetectable``, ``candidates`` (first round), ``pairs``, ``rounds``, ``localisation``
+    (before and after), ``gap_before``, ``gap_after``, ``confirmation``, ``params_before``,
+    ``params_after``, ``calibration_targets``, ``ignored_rows``, ``refinement``,
+    ``timings_s``, ``options``.
     """
     start_time = time.perf_counter()
     options = options or ReconcileOptions()
@@ -559,141 +987,131 @@ def reconcile(
             f"measurements: expected at least 3 usable observation terms, got {n_terms}"
         )
     folds = _folds(data, options.n_folds)
-    base = calibrate(cached, data, (), options)
-    fold_checks = uninformed_in_folds(cached, data, folds, base.values)
-    base_terms = _Problem(cached, data, ()).terms_at(_Problem(cached, data, ()).to_x(base.values))
-    base_heldout = _heldout(cached, data, (), base.values, folds)
-    gap_before = _gap(base_terms, data, base_heldout)
+    refine = getattr(cached.model, "refine", None)
+    refinement = []
+    for pass_no in range(options.max_refine_passes + 1):
+        dec = _decide(cached, data, names, options, folds)
+        if refine is None or pass_no == options.max_refine_passes:
+            break
+        n_new = int(refine(data, dec.fits))
+        refinement.append({"pass": pass_no + 1, "n_fe_runs": n_new})
+        if n_new == 0:
+            break
+        cached.clear()
+
+    problem = _Problem(cached, data, ())
+    base_terms = problem.terms_at(problem.to_x(dec.base.values))
+    gap_before = _gap(base_terms, data, dec.base_heldout)
     localisation_before = localise(data, base_terms.freq_std, options.alpha_gof)
-
-    current, current_heldout = base, base_heldout
-    accepted: list[str] = []
-    rounds: list[dict] = []
-    verdict, ambiguous, separating, unresolved, conflicted = None, None, None, None, None
-    for round_no in range(options.max_effects):
-        remaining = [e for e in names if e not in accepted]
-        if not remaining:
-            break
-        table = []
-        fits = {}
-        for name in remaining:
-            fit = _solve(_Problem(cached, data, current.effects + (name,)),
-                         _candidate_starts(cached, current, name))
-            fits[name] = fit
-            statistic = 2.0 * max(current.nll - fit.nll, 0.0)
-            table.append({
-                "name": name,
-                "statistic": statistic,
-                "p_value": chibar_p_value(statistic),
-                "strength": fit.strengths[name],
-                "strength_interval": list(fit.intervals[name]),
-                "unit": cached.effects[name].unit,
-            })
-        if options.n_bootstrap and table:
-            lead = max(table, key=lambda c: c["statistic"])
-            if lead["statistic"] > 0:
-                lead["p_bootstrap"] = _bootstrap_p(
-                    cached, data, current, lead["name"], lead["statistic"],
-                    options.n_bootstrap, options.seed + 7919 * round_no)
-                lead["p_asymptotic"] = lead["p_value"]
-                lead["p_value"] = lead["p_bootstrap"]
-        adjusted = holm(np.array([c["p_value"] for c in table]))
-        best_stat = max(c["statistic"] for c in table)
-        for c, p in zip(table, adjusted, strict=True):
-            c["p_holm"] = float(p)
-            c["delta_aic"] = best_stat - c["statistic"]
-            c["significant"] = bool(p < options.alpha)
-            if c["significant"] or options.heldout_all:
-                fit = fits[c["name"]]
-                c.update(_heldout(cached, data, fit.effects, fit.values, folds,
-                                  fallback={**current.values, c["name"]: 0.0}))
-                c["improves_heldout"] = bool(
-                    c["heldout_deviance_per_n"] < current_heldout["heldout_deviance_per_n"])
-            else:
-                c.update({"heldout_rmse_hz": None, "heldout_chi2_per_n": None,
-                          "heldout_deviance_per_n": None, "improves_heldout": None})
-            c["passes"] = bool(c["significant"] and c["improves_heldout"])
-        table.sort(key=lambda c: -c["statistic"])
-        rounds.append({"round": round_no + 1, "given": list(accepted), "candidates": table})
-        passing = [c for c in table if c["passes"]]
-        if not passing:
-            break
-        best = passing[0]
-        rivals = [c for c in table if c["name"] != best["name"]
-                  and c["statistic"] > best["statistic"] - options.min_delta_aic]
-        failing = [c for c in rivals if not c["passes"]]
-        if failing:
-            # a rival fits the data as well or better but fails the held-out check: the
-            # evidence does not single out any effect
-            conflict = {"passing": best["name"], "failing_heldout": failing[0]["name"]}
-            if accepted:
-                unresolved = conflict
-            else:
-                verdict, conflicted = "unexplained", conflict
-            break
-        if rivals:
-            pair = [best["name"], rivals[0]["name"]]
-            sep = _separating_measurement(cached, data, fits[pair[0]], fits[pair[1]])
-            if not accepted:
-                verdict, ambiguous, separating = "ambiguous", pair, sep
-            else:
-                # a first effect is established; a further, unresolved pair is reported only
-                unresolved = {"ambiguous_between": pair, "separating_measurement": sep}
-            break
-        accepted.append(best["name"])
-        current = fits[best["name"]]
-        current_heldout = {k: best[k] for k in
-                           ("heldout_rmse_hz", "heldout_chi2_per_n", "heldout_deviance_per_n")}
-
+    current = dec.current
     final_problem = _Problem(cached, data, current.effects)
     final_terms = final_problem.terms_at(final_problem.to_x(current.values))
-    gap_after = _gap(final_terms, data, current_heldout)
+    gap_after = _gap(final_terms, data, dec.current_heldout)
     localisation_after = localise(data, final_terms.freq_std, options.alpha_gof)
-    gof_before = _gof_p(base_terms, base.n_free)
-    gof_after = _gof_p(final_terms, current.n_free)
-    gap_before["gof_p_value"] = gof_before
-    gap_after["gof_p_value"] = gof_after
+    gap_before["gof_p_value"] = _gof_p(base_terms, dec.base.n_free)
+    gap_after["gof_p_value"] = _gof_p(final_terms, current.n_free)
+
+    outcome = dec.outcome or {"verdict": None}
+    verdict = outcome["verdict"]
+    accepted = dec.accepted
+    detail: dict = {"confounded": None, "insufficient": None, "ambiguous_between": None,
+                    "separating_measurement": None, "conflict": outcome.get("conflict")}
+    if verdict == "ambiguous":
+        fa, fb = dec.outcome_fits
+        detail["ambiguous_between"] = [outcome["row"]["name"], outcome["rival"]["name"]]
+        detail["separating_measurement"] = _separating(
+            cached, data, fa, fb, tuple(detail["ambiguous_between"]), options.alpha)
+    elif verdict == "confounded":
+        row, (fit, _) = outcome["row"], dec.outcome_fits
+        worst = max(row["effects"], key=lambda e: row["confounding"][e]["r2"] or 0.0)
+        conf = row["confounding"][worst]
+        lo, hi = profile_interval(cached, data, fit, worst)
+        detail["confounded"] = {"effect": row["name"], "strength": fit.strengths[worst],
+                                "interval": [lo, hi], "with": conf["with"],
+                                "correlation": conf["correlation"], "r2": conf["r2"]}
+        ends = [_fixed_fit(cached, data, fit, {worst: s}) for s in (lo, hi)]
+        detail["separating_measurement"] = _separating(
+            cached, data, ends[0], ends[1], (f"{worst} {lo:.3g}", f"{worst} {hi:.3g}"),
+            options.alpha)
+    elif verdict == "insufficient_data":
+        row, (fit, _) = outcome["row"], dec.outcome_fits
+        detail["insufficient"] = {
+            "effect": row["name"], "groups_improved": row.get("groups_improved"),
+            "n_informative_groups": row.get("n_informative_groups"),
+            "reason": (f"the evidence rests on fewer than {options.min_groups} independent "
+                       "condition groups")}
+        detail["separating_measurement"] = _separating(
+            cached, data, fit, current, (_fit_label(fit), _fit_label(current)),
+            options.alpha)
     structure_left = any(t["significant"] for t in localisation_after)
     if verdict is None:
-        if accepted:
-            verdict = "unexplained" if (gof_after < options.alpha_gof or structure_left) \
-                else "named"
-        else:
-            verdict = "unexplained" if (gof_before < options.alpha_gof or structure_left) \
-                else "none"
-    effect = accepted[0] if verdict == "named" else None
+        p_left = gap_after["gof_p_value"] if accepted else gap_before["gof_p_value"]
+        gap_left = p_left < options.alpha_gof or structure_left
+        verdict = "unexplained" if gap_left else ("named" if accepted else "none")
+
+    confirmation = None
+    gap_after_emulator = None
+    if accepted:
+        confirmation = _confirm(cached, data, dec, base_terms, dec.current_heldout, options)
+        if confirmation is not None:
+            t_direct = confirmation.pop("terms")
+            gap_after_emulator = gap_after
+            gap_after = confirmation.pop("gap_after")
+            gap_after["gof_p_value"] = _gof_p(t_direct, current.n_free)
+            gap_after["source"] = "direct"
+            if verdict == "named" and not confirmation["confirmed"]:
+                verdict = "unexplained"
+                detail["conflict"] = {"not_confirmed_by_direct_model": _label(accepted)}
+
+    undetectable = _undetectable(cached, data, dec, options)
+    if undetectable and verdict in ("none", "unexplained") and not accepted:
+        first = next((u for u in undetectable if "confounded_with" in u), None)
+        if first is not None:
+            e = first["effect"]
+            ridge = _fixed_fit(cached, data, dec.base,
+                               {e: 0.5 * cached.effects[e].max_strength})
+            first["separating_measurement"] = _separating(
+                cached, data, ridge, dec.base, (_fit_label(ridge), "base model"),
+                options.alpha)
+
+    named = verdict == "named"
     strength = None
-    if effect is not None:
+    if named:
         strength = {name: {"value": current.strengths[name],
                            "interval": list(profile_interval(cached, data, current, name)),
                            "interval_method": "profile likelihood, 95 %",
                            "unit": cached.effects[name].unit} for name in accepted}
     stats_model = cached.stats()
     total = time.perf_counter() - start_time
+    round_one = dec.rounds[0] if dec.rounds else {}
     return {
         "verdict": verdict,
-        "effect": effect,
-        "effects": list(accepted) if verdict == "named" else [],
+        "effect": accepted[0] if named else None,
+        "effects": list(accepted) if named else [],
         "partial_effects": list(accepted) if verdict == "unexplained" else [],
         "strength": strength,
-        "ambiguous_between": ambiguous,
-        "separating_measurement": separating,
-        "unresolved_further": unresolved,
-        "conflict": conflicted,
-        "candidates": rounds[0]["candidates"] if rounds else [],
-        "rounds": rounds,
+        **detail,
+        "undetectable": undetectable,
+        "unresolved_further": dec.unresolved,
+        "candidates": round_one.get("candidates", []),
+        "pairs": round_one.get("pairs", []),
+        "rounds": dec.rounds,
         "gap_before": gap_before,
         "gap_after": gap_after,
-        "params_before": {"values": base.params, "intervals": {
-            k: list(base.intervals[k]) for k in base.params}},
+        "gap_after_emulator": gap_after_emulator,
+        "confirmation": confirmation,
+        "params_before": {"values": dec.base.params, "intervals": {
+            k: list(dec.base.intervals[k]) for k in dec.base.params}},
         "params_after": {"values": current.params, "intervals": {
             k: list(current.intervals[k]) for k in current.params}},
         "localisation_before": localisation_before,
         "localisation_after": localisation_after,
+        "calibration_targets": _calibration_rows(data, base_terms, final_terms),
         "model": getattr(cached, "name", "model"),
         "n_observations": int(len(data)),
         "ignored_rows": ignored,
-        "heldout_folds_uninformed": fold_checks,
+        "heldout_folds_uninformed": dec.fold_checks,
+        "refinement": refinement,
         "timings_s": _timings(cached, total, stats_model),
         "options": {k: getattr(options, k) for k in options.__dataclass_fields__},
     }
