@@ -5,6 +5,7 @@ check the rates the issue asks for (named >= 90 %, none >= 95 %).
 """
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from chatter import InvalidParameter
@@ -19,6 +20,7 @@ from studies.reconcile import (
     toy_conditions,
 )
 from studies.reconcile._likelihood import chibar_p_value, holm
+from studies.reconcile.measurements import default_sigma_hz
 from studies.reconcile.toy import TOY_EFFECTS
 
 #: documented strengths at which each hidden effect must be named (docs/reconcile.md)
@@ -72,7 +74,14 @@ def test_hidden_effect_is_named_and_gap_halves(effect):
     assert result["verdict"] == "named", (result["verdict"], result["ambiguous_between"])
     assert result["effect"] == effect
     before, after = result["gap_before"], result["gap_after"]
-    assert after["heldout_rmse_hz"] <= 0.5 * before["heldout_rmse_hz"]
+    if effect == "viscoelastic":
+        # its signature sits in the modal tests (the rubber blade's modes most), which stay
+        # in training in every fold: the gap it closes is the in-sample one
+        assert after["chi2_per_n"] <= 0.5 * before["chi2_per_n"]
+    else:
+        # the held-out gap: deviance per term above a correct model's
+        assert (after["heldout_excess_deviance_per_n"]
+                <= 0.5 * before["heldout_excess_deviance_per_n"])
     assert after["rmse_hz"] < 2 * NOISE_HZ
     lo, hi = result["strength"][effect]["interval"]
     assert lo <= result["strength"][effect]["value"] <= hi
@@ -197,3 +206,110 @@ def test_a_fold_that_holds_out_a_glass_is_reported_uninformed():
         assert names == [f"friction_{glass}"]
     assert reconcile(data, model, options=ReconcileOptions(seed=0))[
         "heldout_folds_uninformed"] == []
+
+
+def test_a_pair_is_named_when_no_single_effect_can_be():
+    """The water film (silencing wet runs) and frictional heating (softening dry, fast
+    rows) hidden together: alone, neither passes (each fit is pulled by the other's rows);
+    the pair stage names both."""
+    model = ToyWiperModel()
+    hidden = {"water_film": DOCUMENTED["water_film"],
+              "rubber_temperature": DOCUMENTED["rubber_temperature"]}
+    result = reconcile(_draw(model, hidden, seed=21, **SMALL), model,
+                       options=ReconcileOptions(seed=2))
+    assert not any(c["passes"] for c in result["candidates"])
+    assert result["verdict"] == "named" and set(result["effects"]) == set(hidden)
+    pair = result["pairs"][0]
+    assert pair["name"] == "water_film+rubber_temperature" and pair["passes"]
+    assert pair["supported"]  # each adds significantly to the other alone
+    family = len(result["candidates"]) + len(result["pairs"])
+    assert pair["p_holm"] >= min(1.0, pair["p_value"])  # Holm over singles and pairs
+    assert family == 5 + 10
+    assert pair["p_holm"] < 0.01
+
+
+def test_one_mispairing_does_not_veto_an_effect():
+    """A peak no mode of the model explains (35 Hz away from every one) is one outlier of
+    the robust frequency term: the hidden effect is still named and held out."""
+    model = ToyWiperModel()
+    data = _draw(model, {"stribeck": DOCUMENTED["stribeck"]}, seed=21, **SMALL)
+    peaks = np.flatnonzero((data["kind"] == "chatter_peak").to_numpy())
+    data.loc[peaks[0], "value_hz"] += 35.0
+    result = reconcile(data, model, options=ReconcileOptions(seed=2))
+    assert result["verdict"] == "named" and result["effect"] == "stribeck"
+    assert result["gap_after"]["n_outliers"] == 1
+
+
+def test_one_record_is_not_enough_to_name_an_effect(tmp_path):
+    """Two raw records, an 8 s chatter record on wet glass and a noise-only one on dry
+    glass: the Welch path finds the peak with the documented floor as sigma (not half a
+    bin), and two runs at two conditions cannot single out an effect."""
+    fs, seconds = 400.0, 8.0
+    t = np.arange(int(fs * seconds)) / fs
+    rng = np.random.default_rng(3)
+    chatter = np.sin(2 * np.pi * 11.6 * t) + 0.05 * rng.standard_normal(t.size)
+    pd.DataFrame({"time_s": t, "az": chatter}).to_csv(tmp_path / "wet.csv", index=False)
+    quiet = np.arange(int(fs * 32.0)) / fs  # long enough for a smooth noise spectrum
+    pd.DataFrame({"time_s": quiet, "az": rng.standard_normal(quiet.size)}).to_csv(
+        tmp_path / "dry.csv", index=False)
+    (tmp_path / "runs.csv").write_text("campaign,glass,speed_rad_s,kind,record_path\n"
+                                       "R,wet,1.8,record,wet.csv\nR,dry,1.8,record,dry.csv\n")
+    from studies.reconcile import read_measurements
+
+    data = read_measurements(tmp_path / "runs.csv")
+    assert data["kind"].tolist() == ["chatter_peak", "no_chatter"]
+    assert abs(data["value_hz"].iloc[0] - 11.6) < 0.1
+    assert data["sigma_hz"].iloc[0] == 0.5  # the floor, not half a bin (0.06 Hz)
+    result = reconcile(data, ToyWiperModel(), options=ReconcileOptions(seed=0))
+    assert result["verdict"] != "named", result["candidates"][0]
+    assert result["effect"] is None
+
+
+def test_calibration_targets_are_not_counted_as_agreement():
+    model = ToyWiperModel()
+    data = _draw(model, {}, seed=11, **SMALL)
+    peak = int(np.flatnonzero((data["kind"] == "chatter_peak").to_numpy())[0])
+    flagged = data.assign(calibration_target="")
+    flagged.loc[peak, "calibration_target"] = "a constant fitted to this value"
+    plain = reconcile(data, model, options=ReconcileOptions(seed=0))
+    marked = reconcile(flagged, model, options=ReconcileOptions(seed=0))
+    # the same fit (the row is still data), but not part of the agreement figures
+    assert marked["params_before"] == plain["params_before"]
+    g0, g1 = plain["gap_before"], marked["gap_before"]
+    assert g1["n_frequency"] == g0["n_frequency"] - 1 and g1["n_calibration_targets"] == 1
+    assert [r["row"] for r in marked["calibration_targets"]] == [peak]
+
+
+def test_a_confounded_effect_names_the_parameter_and_the_measurement_that_separates_them():
+    """Without modal tests, the rubber's viscoelastic stiffening trades off against the
+    calibrated stiffness factor (both raise every mode): significant, but loose along that
+    trade-off. The verdict says so and proposes the measurement with the largest expected
+    discrimination; made, it names the effect."""
+    model = ToyWiperModel()
+    campaign = dict(designs=("baseline", "NBM3"), modal_tests=())
+    data = _draw(model, {"viscoelastic": 0.15}, seed=21, **campaign)
+    result = reconcile(data, model, options=ReconcileOptions(seed=2))
+    assert result["verdict"] == "confounded", result["verdict"]
+    conf = result["confounded"]
+    assert conf["effect"] == "viscoelastic" and conf["with"] == "stiffness_factor"
+    assert conf["r2"] >= 0.9
+    sep = result["separating_measurement"]
+    assert sep["expected_discrimination"] > 0 and sep["runs_for_decision"] >= 1
+    assert sep["expected_discrimination"] >= max(
+        r["expected_discrimination"] for r in sep["ranking"])
+    cond = sep["conditions"]
+    runs = max(3, sep["runs_for_decision"])
+    if sep["kind"] == "modal_test":
+        added = {"campaign": "synthetic", "design": cond["design"], "kind": "modal_test",
+                 "component": cond["component"], "mode": int(cond["mode"])}
+    else:
+        added = {"campaign": "synthetic", **cond, "kind": "operating"}
+    conditions = pd.concat([toy_conditions(**campaign), pd.DataFrame([added] * runs)],
+                           ignore_index=True)
+    # the new runs with the uncertainty of their kind (a modal test: the documented 3 %)
+    guess = next(iter(sep["prediction"].values()))["frequency_hz"]
+    noise = np.where(conditions["kind"] == "modal_test",
+                     default_sigma_hz("modal_test", guess), NOISE_HZ)
+    more = synthesize(model, conditions, {"viscoelastic": 0.15}, noise_hz=noise, seed=21)
+    again = reconcile(more, model, options=ReconcileOptions(seed=2))
+    assert again["verdict"] == "named" and again["effect"] == "viscoelastic"

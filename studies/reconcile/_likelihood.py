@@ -195,10 +195,22 @@ def _observations(data: pd.DataFrame) -> tuple[list, np.ndarray, np.ndarray, np.
     return arrays
 
 
+def _padded(rows: list, n_modes: int, fill: float) -> np.ndarray:
+    """(n_rows, n_modes) array of per-row tuples, padded with ``fill``."""
+    out = np.full((len(rows), n_modes), fill)
+    for i, r in enumerate(rows):
+        if r is not None and len(r):
+            out[i, :len(r)] = r
+    return out
+
+
 def terms(data: pd.DataFrame, prediction: pd.DataFrame, scale_per_s: float) -> Terms:
     """Likelihood terms of measured ``data`` (schema rows) against a model ``prediction``."""
     n = len(data)
     kind, value, sigma, width = _observations(data)
+    kinds = np.asarray(kind, dtype=object)
+    peak = kinds == "chatter_peak"
+    modal = kinds == "modal_test"
     paired = np.full(n, np.nan)
     paired_real = np.full(n, np.nan)
     ferr = np.zeros(n)
@@ -207,33 +219,48 @@ def terms(data: pd.DataFrame, prediction: pd.DataFrame, scale_per_s: float) -> T
     growth = prediction["instability_index"].to_numpy(dtype=float)
     gerr = np.nan_to_num(np.asarray(_column(prediction, "instability_error_per_s", 0.0),
                                     dtype=float))
-    modal_hz = prediction["frequency_hz"].to_numpy(dtype=float)
-    unstable = _column(prediction, "unstable_frequencies_hz", ())
-    modes = _column(prediction, "mode_frequencies_hz", ())
-    reals = _column(prediction, "mode_real_parts", None)
-    mode_ferr = _column(prediction, "mode_frequency_errors_hz", None)
-    mode_rerr = _column(prediction, "mode_real_part_errors_per_s", None)
-    dominant = prediction["dominant_frequency_hz"].to_numpy(dtype=float)
-    least = np.asarray(_column(prediction, "least_stable_frequency_hz", math.nan), dtype=float)
+    paired[modal] = prediction["frequency_hz"].to_numpy(dtype=float)[modal]
     stab_growth = np.where(np.isfinite(growth), growth, -_Z_CLIP * scale_per_s)
     stab_scale = np.hypot(scale_per_s, gerr)
-    for i in range(n):
-        if kind[i] == "modal_test":
-            paired[i] = modal_hz[i]
-        elif kind[i] == "chatter_peak":
-            r = reals[i]
-            if r is not None and len(r) == len(modes[i]) and len(r):
-                fe, re = mode_ferr[i], mode_rerr[i]
-                m = pair_mode(value[i], sigma[i], width[i], modes[i], r, fe, re, scale_per_s)
-                if m >= 0:
-                    paired[i], paired_real[i] = modes[i][m], r[m]
-                    ferr[i] = fe[m] if fe is not None else 0.0
-                    stab_growth[i] = r[m]
-                    stab_scale[i] = math.hypot(scale_per_s, re[m] if re is not None else 0.0)
-            else:
+    if peak.any():
+        modes = _column(prediction, "mode_frequencies_hz", ())
+        reals = _column(prediction, "mode_real_parts", None)
+        with_reals = np.array([peak[i] and reals[i] is not None and len(reals[i]) > 0
+                               and len(reals[i]) == len(modes[i]) for i in range(n)], bool)
+        rows = np.flatnonzero(with_reals)
+        if rows.size:
+            m = max(len(modes[i]) for i in rows)
+            f = _padded([modes[i] for i in rows], m, np.nan)
+            r = _padded([reals[i] for i in rows], m, np.nan)
+            fe_col = _column(prediction, "mode_frequency_errors_hz", None)
+            re_col = _column(prediction, "mode_real_part_errors_per_s", None)
+            fe = _padded([fe_col[i] for i in rows], m, 0.0)
+            re = _padded([re_col[i] for i in rows], m, 0.0)
+            obs, sig, w = value[rows, None], sigma[rows, None], width[rows, None]
+            se = np.hypot(sig, fe)
+            with np.errstate(invalid="ignore"):
+                dev, _ = frequency_deviance((obs - f) / se, se, sig, w)
+                z = np.clip(r / np.hypot(scale_per_s, re), -_Z_CLIP, _Z_CLIP)
+                cost = 0.5 * dev - log_ndtr(z)
+            cost = np.where(np.isfinite(f) & np.isfinite(r), cost, np.inf)
+            best = np.argmin(cost, axis=1)
+            ok = np.isfinite(cost[np.arange(rows.size), best])
+            k = np.arange(rows.size)[ok]
+            hit, b = rows[ok], best[ok]
+            paired[hit], paired_real[hit] = f[k, b], r[k, b]
+            ferr[hit] = fe[k, b]
+            stab_growth[hit] = r[k, b]
+            stab_scale[hit] = np.hypot(scale_per_s, re[k, b])
+        rest = np.flatnonzero(peak & ~with_reals)
+        if rest.size:
+            unstable = _column(prediction, "unstable_frequencies_hz", ())
+            dominant = prediction["dominant_frequency_hz"].to_numpy(dtype=float)
+            least = np.asarray(_column(prediction, "least_stable_frequency_hz", math.nan),
+                               dtype=float)
+            for i in rest:
                 paired[i] = paired_frequency_hz(
                     value[i], unstable[i], modes[i], (dominant[i], least[i]))
-    has_freq = np.array([k in ("modal_test", "chatter_peak") for k in kind], dtype=bool)
+    has_freq = peak | modal
     missing = has_freq & np.isnan(paired)
     freq_std = np.where(has_freq, (value - paired) / sigma, np.nan)
     freq_std[missing] = NO_MODE_RESIDUAL
@@ -243,10 +270,10 @@ def terms(data: pd.DataFrame, prediction: pd.DataFrame, scale_per_s: float) -> T
                                   1.0), np.where(has_freq, sigma, 1.0), width)
     freq_dev = np.where(has_freq, dev, np.nan)
     outlier = np.where(has_freq, out.astype(float), np.nan)
-    stab = np.array([k in ("chatter_peak", "no_chatter") for k in kind], dtype=bool)
+    stab = peak | (kinds == "no_chatter")
     if stab.any():
         z = np.clip(stab_growth / stab_scale, -_Z_CLIP, _Z_CLIP)[stab]
-        seen = np.array([k == "chatter_peak" for k in kind], dtype=bool)[stab]
+        seen = peak[stab]
         stab_dev[stab] = -2.0 * log_ndtr(np.where(seen, z, -z))
         g = np.where(np.isfinite(growth), growth, -_Z_CLIP * scale_per_s)[stab]
         agree[stab] = ((g > 0) == seen).astype(float)

@@ -6,19 +6,21 @@ rule of thumb. For every candidate measurement (an operating condition, or a com
 test) the expected likelihood-ratio statistic that one more run there adds between the two
 fitted models is computed, and the largest wins.
 
-For one run at a condition, hypothesis ``a`` predicts chatter with probability
+For one run at a condition, hypothesis ``a`` expects chatter with probability
 ``P_a = Phi(g_a / s_a)`` (growth rate ``g``, probit scale ``s`` widened by the model's own
-error) at the least stable mode's frequency ``f_a``; likewise ``b``. The run's outcome is
-"quiet" or "chatter at a frequency", so its Kullback-Leibler divergence is::
+error), a peak at its least stable mode's frequency ``f_a``, else a quiet run; a modal test
+at its component frequency. The run's Kullback-Leibler divergence is that expected
+observation scored by the workflow's own likelihood under both hypotheses
+(:func:`studies.reconcile._likelihood.terms`: pairing, robust frequency term, probit terms)::
 
-    KL(a || b) = P_a log(P_a / P_b) + (1 - P_a) log((1 - P_a) / (1 - P_b))
-                 + P_a (f_a - f_b)^2 / (2 sigma^2)
+    KL(a || b) = P_a [L_b(peak f_a) - L_a(peak f_a)] + (1 - P_a) [L_b(quiet) - L_a(quiet)]
 
-(the frequency part when both chatter; ``sigma^2`` = the measurement's variance plus both
-models' error). The expected statistic ``2 log LR`` of one run, averaged over which of the
-two is true, is the J-divergence ``KL(a || b) + KL(b || a)``. A modal test is Gaussian:
-``(f_a - f_b)^2 / sigma^2``. ``runs_for_decision`` is how many such runs would bring the
-expected statistic to the critical value of the one-sided test at ``alpha``.
+with ``L`` the negative log-likelihood of the row (at the expected value, not averaged over
+the noise: exact for a Gaussian frequency term). The expected statistic ``2 log LR`` of one
+run, averaged over which of the two is true, is the J-divergence
+``KL(a || b) + KL(b || a)``. ``runs_for_decision`` is how many such runs would bring the
+expected statistic to the critical value of the one-sided test at ``alpha`` (or to a larger
+target: to pin down a confounded strength, see :mod:`studies.reconcile.workflow`).
 
 Candidates: for a cheap model the factorial of the measured designs, both glasses, the
 measured speeds and arm forces plus half the lowest and 1.5 times the highest, and every
@@ -41,9 +43,11 @@ import pandas as pd
 from scipy import stats
 from scipy.special import ndtr
 
+from studies.reconcile._likelihood import terms
 from studies.reconcile.measurements import default_sigma_hz
 
-__all__ = ["expected_discrimination", "measurement_candidates", "separating_measurement"]
+__all__ = ["expected_discrimination", "measurement_candidates", "modal_candidates",
+           "separating_measurement"]
 
 _CONDITION_COLUMNS = ("design", "neck_width_mm", "neck_height_mm", "shoulder_edge_mm", "glass",
                       "speed_rad_s", "arm_force_n")
@@ -53,10 +57,13 @@ _FORCE_RANGE = (0.5, 60.0)
 _P_CLIP = 1e-9
 
 
-def _kl_bernoulli(p: np.ndarray, q: np.ndarray) -> np.ndarray:
-    p = np.clip(p, _P_CLIP, 1 - _P_CLIP)
-    q = np.clip(q, _P_CLIP, 1 - _P_CLIP)
-    return p * np.log(p / q) + (1 - p) * np.log((1 - p) / (1 - q))
+def _row_deviance(kind: str, value: np.ndarray, sigma: np.ndarray, pred: pd.DataFrame,
+                  scale_per_s: float) -> np.ndarray:
+    """The likelihood's deviance (frequency plus stability term) of one observation per
+    row of ``pred``: a ``kind`` row at ``value`` Hz (``no_chatter``: no value)."""
+    obs = pd.DataFrame({"kind": [kind] * len(pred), "value_hz": value, "sigma_hz": sigma})
+    t = terms(obs, pred.reset_index(drop=True), scale_per_s)
+    return t.row_deviance()
 
 
 def expected_discrimination(pred_a: pd.DataFrame, pred_b: pd.DataFrame, kind: np.ndarray,
@@ -65,32 +72,50 @@ def expected_discrimination(pred_a: pd.DataFrame, pred_b: pd.DataFrame, kind: np
 
     ``pred_a``, ``pred_b``: the two models' predictions of the same rows (protocol columns);
     ``kind``: ``modal_test`` or an operating kind per row; ``sigma_hz``: the measurement's
-    1-sigma per row. Rows either model cannot predict give 0.
+    1-sigma per row. The divergence is the workflow's own likelihood
+    (:func:`studies.reconcile._likelihood.terms`: the robust frequency term, the pairing, the
+    probit terms) evaluated at the observation each hypothesis expects (its least stable
+    mode's peak, or a quiet run, or its modal frequency), so a mode the other hypothesis
+    also has, or one far-off peak, is not counted as more than the likelihood would.
     """
+    pred_a = pred_a.reset_index(drop=True)
+    pred_b = pred_b.reset_index(drop=True)
+    sigma = np.asarray(sigma_hz, float)
     modal = np.asarray(kind) == "modal_test"
 
-    def col(p, name, default=0.0):
-        if name in p.columns:
-            return np.nan_to_num(p[name].to_numpy(dtype=float), nan=default)
-        return np.full(len(p), default)
+    def peak_of(p):
+        least = p["least_stable_frequency_hz"] if "least_stable_frequency_hz" in p.columns \
+            else p["dominant_frequency_hz"]
+        return np.where(modal, p["frequency_hz"].to_numpy(float), least.to_numpy(float))
 
-    fa = np.where(modal, pred_a["frequency_hz"].to_numpy(float),
-                  pred_a.get("least_stable_frequency_hz", pred_a["dominant_frequency_hz"])
-                  .to_numpy(float))
-    fb = np.where(modal, pred_b["frequency_hz"].to_numpy(float),
-                  pred_b.get("least_stable_frequency_hz", pred_b["dominant_frequency_hz"])
-                  .to_numpy(float))
-    var = np.asarray(sigma_hz, float) ** 2
-    df2 = np.where(np.isfinite(fa) & np.isfinite(fb), (fa - fb) ** 2, 0.0)
-    ga, gb = pred_a["instability_index"].to_numpy(float), pred_b["instability_index"].to_numpy(
-        float)
-    ok = np.isfinite(ga) & np.isfinite(gb)
-    pa = ndtr(np.nan_to_num(ga) / np.hypot(scale_per_s, col(pred_a, "instability_error_per_s")))
-    pb = ndtr(np.nan_to_num(gb) / np.hypot(scale_per_s, col(pred_b, "instability_error_per_s")))
-    j_stab = _kl_bernoulli(pa, pb) + _kl_bernoulli(pb, pa)
-    j_freq = 0.5 * (pa + pb) * df2 / var
-    operating = np.where(ok, j_stab + j_freq, 0.0)
-    return np.where(modal, df2 / var, operating)
+    def chatter_probability(p):
+        g = p["instability_index"].to_numpy(float)
+        err = (np.nan_to_num(p["instability_error_per_s"].to_numpy(float))
+               if "instability_error_per_s" in p.columns else 0.0)
+        return np.where(np.isfinite(g), ndtr(np.nan_to_num(g) / np.hypot(scale_per_s, err)),
+                        np.nan)
+
+    def kl(pa, pb):
+        """KL(a || b): a's expected observation scored under both."""
+        f = peak_of(pa)
+        total = np.zeros(len(pa))
+        for obs_kind, rows in (("modal_test", modal), ("chatter_peak", ~modal)):
+            if not rows.any():
+                continue
+            d = _row_deviance(obs_kind, f, sigma, pb, scale_per_s) \
+                - _row_deviance(obs_kind, f, sigma, pa, scale_per_s)
+            total = np.where(rows, 0.5 * d, total)
+        p = chatter_probability(pa)
+        quiet = 0.5 * (_row_deviance("no_chatter", np.full(len(pa), np.nan), sigma, pb,
+                                     scale_per_s)
+                       - _row_deviance("no_chatter", np.full(len(pa), np.nan), sigma, pa,
+                                       scale_per_s))
+        operating = np.nan_to_num(p) * total + (1 - np.nan_to_num(p)) * quiet
+        out = np.where(modal, total, operating)
+        usable = np.isfinite(f) | (~modal & np.isfinite(p))
+        return np.where(usable & np.isfinite(out), np.maximum(out, 0.0), 0.0)
+
+    return kl(pred_a, pred_b) + kl(pred_b, pred_a)
 
 
 def _levels(values) -> list:
@@ -148,6 +173,21 @@ def measurement_candidates(data: pd.DataFrame, expensive: bool,
     return grid
 
 
+def modal_candidates(data: pd.DataFrame, known=()) -> pd.DataFrame:
+    """Candidate modal tests: the measured ones and every ``(component, mode)`` the model
+    knows (``modal_test_candidates``), on the measured designs' geometry."""
+    cols = ["design", "neck_width_mm", "neck_height_mm", "shoulder_edge_mm"]
+    designs = data[cols].drop_duplicates("design") if len(data) else pd.DataFrame(
+        [{"design": "baseline", "neck_width_mm": 1.0, "neck_height_mm": 1.0,
+          "shoulder_edge_mm": 0.0}])
+    modal = data[data["kind"] == "modal_test"]
+    pairs = {(str(c), int(m)) for c, m in zip(modal["component"], modal["mode"], strict=True)}
+    pairs |= {(str(c), int(m)) for c, m in known}
+    rows = [{**d, "component": c, "mode": m} for d in designs.to_dict("records")
+            for c, m in sorted(pairs)]
+    return pd.DataFrame(rows, columns=cols + ["component", "mode"])
+
+
 def _row_keys(frame: pd.DataFrame) -> pd.Series:
     """One text key per row of the condition columns (numbers to 9 significant digits)."""
     def text(v) -> str:
@@ -164,13 +204,16 @@ def _round(values: Mapping[str, float]) -> dict[str, float]:
 
 
 def separating_measurement(model, data: pd.DataFrame, fit_a, fit_b, labels: tuple[str, str],
-                           alpha: float = 0.01, modal: pd.DataFrame | None = None) -> dict:
+                           alpha: float = 0.01, modal: pd.DataFrame | None = None,
+                           target_statistic: float | None = None) -> dict:
     """The candidate measurement with the largest expected discrimination between two fits.
 
     ``model`` is the workflow's :class:`~studies.reconcile.model.CachedModel`; ``fit_a``,
     ``fit_b`` have ``params`` and ``strengths``; ``labels`` name them in the result;
-    ``modal``: candidate modal-test rows (component, mode, geometry), default the measured
-    ones. Returns ``conditions`` (of the best), ``kind``, ``new_condition``,
+    ``modal``: candidate modal-test rows (component, mode, geometry), default
+    :func:`modal_candidates`. ``target_statistic``: the expected statistic between the two
+    that the added runs should reach (default: the critical value of the one-sided test at
+    ``alpha``). Returns ``conditions`` (of the best), ``kind``, ``new_condition``,
     ``expected_discrimination`` (expected statistic per run), ``runs_for_decision``,
     ``prediction`` (frequency Hz and instability index 1/s under each label), ``ranking``
     (the best five) and ``n_candidates``.
@@ -178,10 +221,7 @@ def separating_measurement(model, data: pd.DataFrame, fit_a, fit_b, labels: tupl
     inner = getattr(model, "model", model)
     expensive = bool(getattr(inner, "expensive_conditions", False))
     if modal is None:
-        modal = data[data["kind"] == "modal_test"]
-        modal = modal.drop_duplicates(subset=["campaign", "component", "mode"])[
-            [c for c in ("design", "neck_width_mm", "neck_height_mm", "shoulder_edge_mm",
-                         "component", "mode") if c in data.columns]]
+        modal = modal_candidates(data, getattr(inner, "modal_test_candidates", ()))
     grid = measurement_candidates(data, expensive, modal)
     direct = getattr(inner, "direct_predict", None)
     if expensive and direct is None:  # new conditions cannot be predicted cheaply: skip them
@@ -204,6 +244,7 @@ def separating_measurement(model, data: pd.DataFrame, fit_a, fit_b, labels: tupl
     score = expected_discrimination(pa.reset_index(drop=True), pb.reset_index(drop=True), kind,
                                     sigma, scale)
     critical = float(stats.chi2.isf(2 * alpha, 1))
+    target = critical if target_statistic is None else max(critical, float(target_statistic))
     order = np.argsort(-score, kind="stable")
 
     def entry(i: int) -> dict:
@@ -228,11 +269,12 @@ def separating_measurement(model, data: pd.DataFrame, fit_a, fit_b, labels: tupl
 
         return {"conditions": cond, "kind": str(kind[i]), "new_condition": bool(new[i]),
                 "expected_discrimination": j,
-                "runs_for_decision": (int(math.ceil(critical / j)) if j > 0 else None),
+                "runs_for_decision": (int(math.ceil(target / j)) if j > 0 else None),
                 "prediction": {labels[0]: at(pa), labels[1]: at(pb)}}
 
     best = entry(int(order[0])) if len(order) else {}
-    return {**best, "critical_statistic": critical, "n_candidates": int(len(grid)),
+    return {**best, "critical_statistic": critical, "target_statistic": target,
+            "n_candidates": int(len(grid)),
             "ranking": [entry(int(i)) for i in order[:5]], "between": list(labels)}
 
 

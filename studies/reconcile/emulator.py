@@ -39,19 +39,22 @@ largest such error of its end nodes and their neighbours, times ``4 u (1 - u)`` 
 coordinate ``u`` (zero at the nodes). On smooth test functions (sines, exponentials, square
 roots, tanh steps, 3-17 nodes) the actual PCHIP error reached at most 1.15 times the
 unscaled estimate, hence the factor; near a kink (a mode coupling's onset) it can be
-exceeded, which the final confirmation by direct FE guards against. Friction, the effect's change along friction and along
-strength add up. A track missing at one end of an interval gets :data:`MISSING_ERROR_HZ`
-(or 5 % of its frequency) and :data:`MISSING_ERROR_PER_S`. The predictions carry the errors
-(``mode_frequency_errors_hz``, ``mode_real_part_errors_per_s``, ``instability_error_per_s``)
-and the likelihood adds them to the measurement's uncertainty: a coarse grid widens the
-evidence instead of shifting it.
+exceeded, which the final confirmation by direct FE guards against. The errors of the
+base along friction and of the effect's change along friction and along strength add up
+(an estimate for each tracked mode). A track missing at one end of an interval gets
+:data:`MISSING_ERROR_HZ` (or 5 % of its frequency) and :data:`MISSING_ERROR_PER_S`. The
+predictions carry the errors (``mode_frequency_errors_hz``, ``mode_real_part_errors_per_s``,
+``instability_error_per_s``) and the likelihood adds them to the measurement's
+uncertainty: a coarse grid widens the evidence instead of shifting it.
 
 **Adaptive refinement, where the decision is made.** :meth:`FEEmulator.refine` takes the
 workflow's fitted points (base fit, every candidate's fit) and bisects the base interval,
 the effect's friction interval or its strength interval that holds each point wherever the
 estimated error of a chatter-band mode there exceeds ``tolerance_hz`` or
-``tolerance_per_s``, up to ``max_friction_nodes`` / ``max_strength_nodes`` per axis; the
-workflow then decides again. :meth:`FEEmulator.direct_predict` is the exact model behind the
+``tolerance_per_s``, up to ``max_friction_nodes`` / ``max_strength_nodes`` per axis and
+``max_refinement_runs`` FE runs per call, the worst intervals (error over tolerance) first;
+the workflow passes the base fit and the fits of the candidates near a decision (Holm
+p < 0.5) and then decides again. :meth:`FEEmulator.direct_predict` is the exact model behind the
 emulator (one FE run per condition), used to confirm the final fit.
 
 The prediction reads the modes of the **chatter band** ``band_hz`` (default 0-100 Hz, the
@@ -69,6 +72,7 @@ sources), so an interrupted build resumes.
 
 from __future__ import annotations
 
+import bisect
 import hashlib
 import json
 import logging
@@ -280,9 +284,10 @@ class _Tracks:
 
 def _locate(x: np.ndarray, t: float) -> tuple[int, float]:
     """Interval ``k`` of ``t`` (clipped to the nodes) and the local coordinate ``u``."""
-    t = float(np.clip(t, x[0], x[-1]))
-    k = int(np.clip(np.searchsorted(x, t) - 1, 0, x.size - 2))
-    return k, (t - x[k]) / (x[k + 1] - x[k])
+    lo, hi = float(x[0]), float(x[-1])
+    t = lo if t < lo else (hi if t > hi else float(t))
+    k = min(max(bisect.bisect_left(x.tolist(), t) - 1, 0), x.size - 2)
+    return k, (t - float(x[k])) / float(x[k + 1] - x[k])
 
 
 class _Axis:
@@ -441,7 +446,9 @@ class _Interpolants:
             D = A - A[:, :1]
             err_mu = interval_errors(mu_e, D) if mu_e.size >= 2 else None
             err_s = np.stack([interval_errors(s, D[i]) for i in range(mu_e.size)])
-            self.effects[e] = (mu_e, s, _Axis(mu_e, D), _Axis(mu_e, A), err_mu, err_s)
+            # change and absolute value in one array (..., 4): one interpolation for both
+            self.effects[e] = (mu_e, s, _Axis(mu_e, np.concatenate([D, A], axis=-1)), None,
+                               err_mu, err_s)
 
     def base_at(self, mu: float) -> tuple[np.ndarray, np.ndarray]:
         """(T, 2) values and estimated errors of the base at ``mu``."""
@@ -456,11 +463,9 @@ class _Interpolants:
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The effect's change from the base (T, 2), its error, and the absolute value (for
         tracks the base lacks) at ``(mu, s)``."""
-        mu_e, s_nodes, dax, aax, err_mu, err_s = self.effects[effect]
-        along_d = dax(mu)  # (n_s, T, 2)
-        along_a = aax(mu)
-        change = _Axis(s_nodes, along_d)(s)
-        absolute = _Axis(s_nodes, along_a)(s)
+        mu_e, s_nodes, axis, _, err_mu, err_s = self.effects[effect]
+        both = _Axis(s_nodes, axis(mu))(s)  # (T, 4): change, absolute
+        change, absolute = both[:, :2], both[:, 2:]
         err = np.zeros_like(change)
         on_mu = bool(np.any(mu_e == mu)) or mu_e.size < 2
         on_s = bool(np.any(s_nodes == s))
@@ -498,8 +503,9 @@ class FEEmulator:
     ``(component, mode, row) -> Hz``) answers modal-test rows (NaN: the component is
     unknown, the workflow ignores the row). ``map`` evaluates batches (``map(func, tasks)``,
     results in any order). ``band_hz``: the chatter band the predictions read.
-    ``tolerance_hz``, ``tolerance_per_s``, ``max_friction_nodes``, ``max_strength_nodes``:
-    the refinement (module docstring). ``progress``: FE records done / total, rate and ETA
+    ``tolerance_hz``, ``tolerance_per_s``, ``max_friction_nodes``, ``max_strength_nodes``,
+    ``max_refinement_runs`` (FE runs per :meth:`refine`, the worst intervals first): the
+    refinement (module docstring). ``progress``: FE records done / total, rate and ETA
     on stderr.
     """
 
@@ -507,6 +513,10 @@ class FEEmulator:
     #: a new operating condition costs FE runs: the workflow's search for a separating
     #: measurement predicts new conditions by :meth:`direct_predict` only
     expensive_conditions = True
+    #: component modes a modal test can measure (``FEComponentModes``; the FE effects do not
+    #: act on them, so they separate calibrations only)
+    modal_test_candidates = tuple((c, m) for c in ("rubber_blade", "primary_lever", "levers",
+                                                   "windscreen") for m in (1, 2, 3))
 
     def __init__(
         self,
@@ -529,6 +539,7 @@ class FEEmulator:
         tolerance_per_s: float = 0.5,
         max_friction_nodes: int = 17,
         max_strength_nodes: int = 9,
+        max_refinement_runs: int = 48,
         progress: bool = False,
         name: str = "emulator",
     ) -> None:
@@ -560,10 +571,12 @@ class FEEmulator:
         self.tolerance = np.array([float(tolerance_hz), float(tolerance_per_s)])
         self.max_friction_nodes = int(max_friction_nodes)
         self.max_strength_nodes = int(max_strength_nodes)
+        self.max_refinement_runs = int(max_refinement_runs)
         self.progress = bool(progress)
         self.name = name
         self._conditions: dict[str, _Condition] = {}
         self._direct: dict[str, dict] = {}  # direct records by point (JSON text)
+        self._parsed: dict[int, tuple] = {}
         self.n_fe_runs = 0
         self.n_refinement_runs = 0
         self.n_direct_runs = 0
@@ -793,6 +806,43 @@ class FEEmulator:
         strengths = check_effects(self, effects)
         strengths = {e: min(s, self.effects[e].max_strength) for e, s in strengths.items()}
         n = len(conditions)
+        keys, records, needed = self._parse(conditions)
+        missing = [c for c in needed.values()
+                   if c.tracks is None or any(not c.built(e) for e in strengths)]
+        if missing:
+            self._build(missing, sorted(strengths))
+        out = _columns(n)
+        memo: dict[str, dict] = {}
+        state = tuple(sorted(strengths.items()))
+        for i, key in enumerate(keys):
+            if key is None:
+                self._modal(out, i, records[i])
+                continue
+            if key not in memo:
+                cond = needed[key]
+                mu = self._mu(cond, params)
+                hit = cond.cache.get("summaries")
+                if hit is None or hit[0] != (cond.version, cond.tracks.n):
+                    hit = cond.cache["summaries"] = ((cond.version, cond.tracks.n), {})
+                summaries = hit[1]
+                found = summaries.get((mu, state))
+                if found is None:
+                    found = _summary(*self._modes_at(cond, mu, strengths), self.band_hz)
+                    if len(summaries) >= 4096:
+                        summaries.pop(next(iter(summaries)))
+                    summaries[(mu, state)] = found
+                memo[key] = found
+            for col, value in memo[key].items():
+                out[col][i] = value
+        return pd.DataFrame(out, index=conditions.index)
+
+    def _parse(self, conditions: pd.DataFrame) -> tuple[list, list, dict]:
+        """Per row its condition key (None on modal rows), the rows as mappings, and the
+        conditions; memoised per table object (the workflow passes the same tables
+        thousands of times; tables are not modified in place)."""
+        hit = self._parsed.get(id(conditions))
+        if hit is not None and hit[0] is conditions and hit[1] == conditions.shape:
+            return hit[2]
         kind = condition_kinds(conditions)
         records = conditions.to_dict("records")
         keys: list[str | None] = []
@@ -804,23 +854,10 @@ class FEEmulator:
             key, cond = self._condition_of(row)
             keys.append(key)
             needed[key] = cond
-        missing = [c for c in needed.values()
-                   if c.tracks is None or any(not c.built(e) for e in strengths)]
-        if missing:
-            self._build(missing, sorted(strengths))
-        out = _columns(n)
-        memo: dict[str, dict] = {}
-        for i, key in enumerate(keys):
-            if key is None:
-                self._modal(out, i, records[i])
-                continue
-            if key not in memo:
-                cond = needed[key]
-                memo[key] = _summary(*self._modes_at(cond, self._mu(cond, params), strengths),
-                                     self.band_hz)
-            for col, value in memo[key].items():
-                out[col][i] = value
-        return pd.DataFrame(out, index=conditions.index)
+        if len(self._parsed) >= 256:
+            self._parsed.pop(next(iter(self._parsed)))
+        self._parsed[id(conditions)] = (conditions, conditions.shape, (keys, records, needed))
+        return keys, records, needed
 
     def _mu(self, cond: _Condition, params: Mapping[str, float]) -> float:
         if len(cond.mu) == 1:
@@ -919,7 +956,7 @@ class FEEmulator:
         a chatter-band mode exceeds the tolerance (module docstring); run the new FE records.
         ``fits``: objects with ``params`` and ``strengths``. Returns the FE runs made."""
         conds = self._conds(data)
-        plan: dict[int, tuple[_Condition, set]] = {}
+        plan: dict[int, tuple[_Condition, dict]] = {}
         for fit in fits:
             params = check_params(self, fit.params)
             strengths = {e: s for e, s in fit.strengths.items() if s > 0}
@@ -928,41 +965,33 @@ class FEEmulator:
                     continue
                 mu = self._mu(cond, params)
                 for part, (k, err) in self._error_parts(cond, mu, strengths).items():
-                    if np.all(err <= self.tolerance):
+                    ratio = float(np.max(err / self.tolerance))
+                    if not ratio > 1.0:
                         continue
-                    plan.setdefault(id(cond), (cond, set()))[1].add((*part, k))
+                    actions = plan.setdefault(id(cond), (cond, {}))[1]
+                    key = (*part, k)
+                    actions[key] = max(actions.get(key, 0.0), ratio)
+        # the worst first, within the budget of one pass
+        ordered = sorted(((ratio, cond, action) for cond, actions in plan.values()
+                          for action, ratio in actions.items()),
+                         key=lambda t: (-t[0], str(t[2])))
         wanted, new_nodes = [], []
-        for cond, actions in plan.values():
-            for action in sorted(actions, key=str):
-                kind, k = action[0], action[-1]
-                if kind == "base" and len(cond.mu) < self.max_friction_nodes:
-                    m = 0.5 * (cond.mu[k] + cond.mu[k + 1])
-                    if m not in cond.mu:
-                        new_nodes.append((cond, "base", None, m))
-                        wanted.append((cond, _node(m), cond.point(m, None, 0.0)))
-                elif kind == "mu":
-                    e = action[1]
-                    mu_e = cond.effect_mu[e]
-                    if len(mu_e) >= self.max_friction_nodes:
-                        continue
-                    m = 0.5 * (mu_e[k] + mu_e[k + 1])
-                    if m in mu_e:
-                        continue
-                    new_nodes.append((cond, "mu", e, m))
-                    wanted.append((cond, _node(m), cond.point(m, None, 0.0)))
-                    for v in cond.effect_s[e][1:]:
-                        wanted.append((cond, _node(m, e, v), cond.point(m, e, v)))
-                elif kind == "s":
-                    e = action[1]
-                    s_nodes = cond.effect_s[e]
-                    if len(s_nodes) >= self.max_strength_nodes:
-                        continue
-                    v = 0.5 * (s_nodes[k] + s_nodes[k + 1])
-                    if v in s_nodes:
-                        continue
-                    new_nodes.append((cond, "s", e, v))
-                    for m in cond.effect_mu[e]:
-                        wanted.append((cond, _node(m, e, v), cond.point(m, e, v)))
+        for _, cond, action in ordered:
+            if len(wanted) >= self.max_refinement_runs:
+                break
+            node = self._bisection(cond, action)
+            if node is None:
+                continue
+            kind, e, value = node
+            new_nodes.append((cond, kind, e, value))
+            if kind in ("base", "mu"):
+                wanted.append((cond, _node(value), cond.point(value, None, 0.0)))
+            if kind == "mu":
+                wanted += [(cond, _node(value, e, v), cond.point(value, e, v))
+                           for v in cond.effect_s[e][1:]]
+            if kind == "s":
+                wanted += [(cond, _node(m, e, value), cond.point(m, e, value))
+                           for m in cond.effect_mu[e]]
         if not wanted:
             return 0
         n = self._run(wanted)
@@ -979,6 +1008,19 @@ class FEEmulator:
                     self._track_strengths(cond, e, m, [value])
             cond.version += 1
         return n
+
+    def _bisection(self, cond: _Condition, action: tuple) -> tuple | None:
+        """The node that bisects the interval of ``action`` (``("base", k)``,
+        ``("mu", effect, k)`` or ``("s", effect, k)``): (kind, effect, value), or None when
+        the axis is at its node limit or the node exists."""
+        kind, k = action[0], action[-1]
+        e = action[1] if kind != "base" else None
+        nodes = {"base": cond.mu, "mu": cond.effect_mu.get(e), "s": cond.effect_s.get(e)}[kind]
+        limit = self.max_strength_nodes if kind == "s" else self.max_friction_nodes
+        if nodes is None or len(nodes) >= limit:
+            return None
+        value = 0.5 * (nodes[k] + nodes[k + 1])
+        return None if value in nodes else (kind, e, value)
 
     def _insert_base(self, cond: _Condition, m: float) -> None:
         nearest = min(cond.mu, key=lambda x: abs(x - m))

@@ -38,6 +38,9 @@ Observation:
                           :func:`record_peak` (Welch spectrum, dominant peak, sigma from the
                           record itself: the scatter of the peak over sub-records, at least
                           the documented floor) or to ``no_chatter`` when no peak stands out.
+``calibration_target``    optional text: the model constant fitted to this value (empty:
+                none). Such a row is data, but its agreement is built in: the reconcile
+                report never counts it as agreement (docs/reconcile.md).
 ``group``       optional held-out group label; default the operating condition
                 ``campaign/design/glass/speed/arm force`` (modal tests:
                 ``campaign/design/modal``): repeated runs at one condition share its
@@ -94,6 +97,7 @@ SCHEMA_COLUMNS = CONDITION_COLUMNS + (
     "mode",
     "magnitude_m_s2",
     "group",
+    "calibration_target",
 )
 
 #: Geometry of the reference designs: ``fem.parameters.PRESETS`` (NBM5's edge size is the
@@ -151,7 +155,7 @@ def _number(frame: pd.DataFrame, column: str, row_numbers: np.ndarray) -> np.nda
 def _text(frame: pd.DataFrame, column: str, default: str = "") -> pd.Series:
     if column not in frame.columns:
         return pd.Series([default] * len(frame), index=frame.index, dtype=object)
-    return frame[column].fillna(default).astype(str).str.strip()
+    return frame[column].astype(object).fillna(default).astype(str).str.strip()
 
 
 def validate_measurements(
@@ -261,6 +265,7 @@ def validate_measurements(
                  + out["arm_force_n"].map(lambda f: "" if np.isnan(f) else f"/{f:g}"))
     default_group = default_group + np.where(modal, "modal", condition)
     out["group"] = np.where(group == "", default_group, group)
+    out["calibration_target"] = _text(frame, "calibration_target")
     return out[list(SCHEMA_COLUMNS)]
 
 
@@ -321,10 +326,19 @@ def convert_reference(reference_dir: str | Path) -> pd.DataFrame:
 
     ``chatter_measurements.csv`` (campaigns A and B, baseline blade, arm force unknown),
     ``component_modes.csv`` (campaign A's modal tests; the ``measured_hz`` column) and
-    ``component_modes_first_campaign.csv`` (the earlier rig, campaign B) when present.
+    ``component_modes_first_campaign.csv`` (the earlier rig, campaign B) when present. Rows
+    the FE model's constants were fitted to carry ``calibration_target``
+    (``fem.validation.CHATTER_CALIBRATION`` and ``CALIBRATION_TARGETS``, campaign A).
     """
+    from fem.validation import CALIBRATION_TARGETS, CHATTER_CALIBRATION
+
     ref = Path(reference_dir)
-    parts = [read_measurements(ref / "chatter_measurements.csv")]
+    chatter = read_measurements(ref / "chatter_measurements.csv")
+    chatter["calibration_target"] = [
+        CHATTER_CALIBRATION.get((c, g, float(v)), "") if k == "chatter_peak" else ""
+        for c, g, v, k in zip(chatter["campaign"], chatter["glass"], chatter["speed_rad_s"],
+                              chatter["kind"], strict=True)]
+    parts = [chatter]
     for name, campaign in (
         ("component_modes.csv", "A"),
         ("component_modes_first_campaign.csv", "B"),
@@ -333,20 +347,23 @@ def convert_reference(reference_dir: str | Path) -> pd.DataFrame:
         if not file.exists():
             continue
         modes = pd.read_csv(file, comment="#")
-        parts.append(
-            validate_measurements(
-                pd.DataFrame(
-                    {
-                        "campaign": campaign,
-                        "design": "baseline",
-                        "kind": "modal_test",
-                        "component": modes["component"],
-                        "mode": modes["mode"],
-                        "value_hz": modes["measured_hz"],
-                    }
-                )
+        table = validate_measurements(
+            pd.DataFrame(
+                {
+                    "campaign": campaign,
+                    "design": "baseline",
+                    "kind": "modal_test",
+                    "component": modes["component"],
+                    "mode": modes["mode"],
+                    "value_hz": modes["measured_hz"],
+                }
             )
         )
+        if campaign == "A":
+            table["calibration_target"] = [
+                CALIBRATION_TARGETS.get((c, int(m)), "")
+                for c, m in zip(table["component"], table["mode"], strict=True)]
+        parts.append(table)
     return pd.concat(parts, ignore_index=True)
 
 

@@ -215,7 +215,9 @@ class CachedModel:
     strength values (defaults filled in, zero strengths dropped, so ``{}`` and
     ``{"x": 0.0}`` share an entry). ``n_calls``, ``n_hits`` and ``model_time_s`` (time spent
     inside the wrapped model) feed the benchmark's time split. The cache keeps the most
-    recent ``maxsize`` entries.
+    recent ``maxsize`` entries. A returned prediction is the cached frame itself (a fit reads
+    thousands of them; copying each cost more than the toy model): callers must not modify
+    it.
     """
 
     def __init__(self, model: ForwardModel, maxsize: int = 20000) -> None:
@@ -254,7 +256,7 @@ class CachedModel:
         if hit is not None:
             self.n_hits += 1
             self._cache.move_to_end(key)
-            return hit.copy()
+            return hit  # shared: callers must not modify a prediction
         start = time.perf_counter()
         result = self.model.predict(conditions, full_params, strengths)
         self.model_time_s += time.perf_counter() - start
@@ -272,7 +274,7 @@ class CachedModel:
         self._cache[key] = result
         if len(self._cache) > self.maxsize:
             self._cache.popitem(last=False)
-        return result.copy()
+        return result
 
     def clear(self) -> None:
         """Forget every memoised prediction (after the wrapped model changed, e.g. an emulator

@@ -326,6 +326,9 @@ class ToyWiperModel:
         "stiffness_factor": (0.7, 1.4, 1.0),
     }
 
+    #: the component modes a modal test can measure (for the separating-measurement search)
+    modal_test_candidates = tuple(COMPONENT_MODES_HZ)
+
     def __init__(
         self,
         effects: Sequence[ToyEffect] | None = None,

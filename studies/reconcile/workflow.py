@@ -28,10 +28,12 @@ Why each step is the way it is:
    strength's squared multiple correlation with the other free parameters, from the
    Gauss-Newton information, >= ``max_r2``, and that trade-off leaves it loose: a marginal
    95 % half-width of at least half the estimate, a flat profile) the verdict is
-   ``confounded``, naming the parameter. Candidates that do not pass but are confounded in
-   the same sense (or move no observation at all) are listed as ``undetectable`` by this
-   campaign, whatever the verdict, with the measurement that would expose the first. Every such verdict names the measurement that would decide, chosen by the
-   expected discrimination it computes (:mod:`studies.reconcile.discrimination`).
+   ``confounded``, naming the parameter. Every such verdict names the measurement that
+   would decide, chosen by the expected discrimination it computes
+   (:mod:`studies.reconcile.discrimination`). Candidates that do not pass but are
+   confounded in the same sense (or move no observation at all) are listed as
+   ``undetectable`` by this campaign, whatever the verdict, with the measurement that would
+   expose the first of them.
    ``unexplained`` also when a gap remains (goodness of fit or localised structure).
 5. **Repeat** with the named effect added, until nothing more passes.
 
@@ -97,7 +99,7 @@ class ReconcileOptions:
     heldout_all: bool = False
     max_r2: float = 0.9
     pairs: bool = True
-    max_refine_passes: int = 3
+    max_refine_passes: int = 2
     confirm: bool = True
     min_groups: int = 2
 
@@ -428,12 +430,20 @@ def uninformed_in_folds(model: CachedModel, data: pd.DataFrame, folds,
     return out
 
 
-def _informative_groups(data: pd.DataFrame, folds, fold_checks: list[dict]) -> set[str]:
-    """Held-out groups whose fold's training rows inform every parameter acting on them."""
+def _n_terms(data: pd.DataFrame) -> int:
+    kind = data["kind"]
+    return int(kind.isin(["chatter_peak", "modal_test"]).sum()
+               + kind.isin(["chatter_peak", "no_chatter"]).sum())
+
+
+def _informative_groups(data: pd.DataFrame, folds, fold_checks: list[dict],
+                        n_free: int) -> set[str]:
+    """Held-out groups whose fold's training rows can fit a candidate (more observation
+    terms than its ``n_free`` free parameters) and inform every parameter acting on them."""
     bad = {c["fold"] for c in fold_checks if c["affects_heldout"]}
     out: set[str] = set()
-    for i, (_, test) in enumerate(folds):
-        if i not in bad:
+    for i, (train, test) in enumerate(folds):
+        if i not in bad and _n_terms(data.iloc[train]) > n_free:
             out |= set(data.iloc[test]["group"].astype(str))
     return out
 
@@ -733,8 +743,11 @@ def _pairs(ctx: _Context, current: Fit, remaining: Sequence[str], singles: list[
     table, fits = [], {}
     alpha = ctx.options.alpha
     for a, b in itertools.combinations(remaining, 2):
-        fit = _solve(_Problem(ctx.model, ctx.data, current.effects + (a, b)),
-                     _candidate_starts(ctx.model, current, (a, b)))
+        # starts: the current model and each member's own fit with the other at 0, so the
+        # pair fits at least as well as either alone (the tests given the other are >= 0)
+        starts = [{**current.values, a: 0.0, b: 0.0},
+                  {**single_fits[a].values, b: 0.0}, {**single_fits[b].values, a: 0.0}]
+        fit = _solve(_Problem(ctx.model, ctx.data, current.effects + (a, b)), starts)
         name = _label((a, b))
         fits[name] = fit
         statistic = 2.0 * max(current.nll - fit.nll, 0.0)
@@ -758,7 +771,26 @@ def _pairs(ctx: _Context, current: Fit, remaining: Sequence[str], singles: list[
     return table, fits
 
 
-def _choose(ctx: _Context, table: list[dict]) -> dict:
+def _loose_on_profile(ctx: _Context, row: dict, fit: Fit) -> bool:
+    """Confirm a Wald-confounded row on the profile likelihood (the Gauss-Newton half-width
+    is unreliable when the information is near singular): loose when a flagged strength's
+    95 % profile interval is at least :data:`LOOSE_HALFWIDTH` of its estimate either side.
+    The profile intervals are kept in the row (``profile_intervals``)."""
+    row["profile_intervals"] = {}
+    loose = False
+    for e in row["effects"]:
+        if not _is_confounded(row["confounding"][e], ctx.options):
+            continue
+        lo, hi = profile_interval(ctx.model, ctx.data, fit, e)
+        row["profile_intervals"][e] = [lo, hi]
+        value = fit.strengths[e]
+        half = (hi - lo) / (2 * value) if value > 0 else math.inf
+        row["confounding"][e]["profile_relative_halfwidth"] = half
+        loose = loose or half >= LOOSE_HALFWIDTH
+    return loose
+
+
+def _choose(ctx: _Context, table: list[dict], fits: Mapping[str, Fit]) -> dict:
     """The outcome of one table: ``accept`` (the row), or a verdict with its detail."""
     ordered = sorted(table, key=lambda c: -c["statistic"])
     passing = [c for c in ordered if c["passes"]]
@@ -779,8 +811,19 @@ def _choose(ctx: _Context, table: list[dict]) -> dict:
     if rivals:
         return {"verdict": "ambiguous", "row": best, "rival": rivals[0]}
     if best["confounded"]:
-        return {"verdict": "confounded", "row": best}
+        if _loose_on_profile(ctx, best, fits[best["name"]]):
+            return {"verdict": "confounded", "row": best}
+        best["confounded"] = False  # a strong trade-off, but the data pin the strength
     return {"verdict": "accept", "row": best}
+
+
+#: Candidates whose Holm p-value is below this are near enough to a decision for an emulator
+#: to refine its grid at their fits (the others are far from any threshold).
+REFINE_P = 0.5
+
+
+def _relevant(table: list[dict], fits: Mapping[str, Fit]) -> list[Fit]:
+    return [fits[c["name"]] for c in table if c["p_holm"] < REFINE_P]
 
 
 @dataclass
@@ -803,7 +846,9 @@ def _decide(cached: CachedModel, data: pd.DataFrame, names: Sequence[str],
             options: ReconcileOptions, folds) -> _Decision:
     base = calibrate(cached, data, (), options)
     fold_checks = uninformed_in_folds(cached, data, folds, base.values)
-    ctx = _Context(cached, data, options, folds, _informative_groups(data, folds, fold_checks))
+    n_free = len(cached.calibration_parameters) + 1  # a single candidate's refit
+    ctx = _Context(cached, data, options, folds,
+                   _informative_groups(data, folds, fold_checks, n_free))
     base_heldout = _heldout(cached, data, (), base.values, folds)
     dec = _Decision(base=base, base_heldout=base_heldout, current=base,
                     current_heldout=base_heldout, accepted=[], rounds=[], fits=[base],
@@ -814,24 +859,24 @@ def _decide(cached: CachedModel, data: pd.DataFrame, names: Sequence[str],
             break
         singles, fits = _singles(ctx, dec.current, remaining, round_no)
         _evaluate(ctx, dec.current, dec.current_heldout, singles, fits)
-        dec.fits += list(fits.values())
+        dec.fits += _relevant(singles, fits)
         record = {"round": round_no + 1, "given": list(dec.accepted),
                   "candidates": sorted(singles, key=lambda c: -c["statistic"])}
         dec.rounds.append(record)
         dec.family_size = len(singles)
-        choice = _choose(ctx, singles)
+        choice = _choose(ctx, singles, fits)
         if (choice["verdict"] != "accept" and not dec.accepted and options.pairs
                 and len(remaining) >= 2 and options.max_effects >= 2):
             # no single effect can be named (none passes, or two explain the data alike, or
             # the leader's rival fails the held-out check): perhaps both are there
             pairs, pair_fits = _pairs(ctx, dec.current, remaining, singles, fits)
             _evaluate(ctx, dec.current, dec.current_heldout, pairs, pair_fits)
-            dec.fits += list(pair_fits.values())
+            dec.fits += _relevant(pairs, pair_fits)
             record["pairs"] = sorted(pairs, key=lambda c: -c["statistic"])
             dec.family_size = len(singles) + len(pairs)
             fits = {**fits, **pair_fits}
-            pair_choice = _choose(ctx, pairs)
-            if choice["verdict"] is None or pair_choice["verdict"] in ("accept", "confounded"):
+            pair_choice = _choose(ctx, pairs, fits)
+            if choice["verdict"] is None or pair_choice["verdict"] == "accept":
                 choice = pair_choice
         verdict = choice["verdict"]
         if verdict is None:
@@ -868,10 +913,12 @@ def _decide(cached: CachedModel, data: pd.DataFrame, names: Sequence[str],
 
 
 def _separating(cached: CachedModel, data: pd.DataFrame, fit_a: Fit, fit_b: Fit,
-                labels: tuple[str, str], alpha: float) -> dict:
+                labels: tuple[str, str], alpha: float,
+                target_statistic: float | None = None) -> dict:
     from studies.reconcile.discrimination import separating_measurement
 
-    return separating_measurement(cached, data, fit_a, fit_b, labels, alpha=alpha)
+    return separating_measurement(cached, data, fit_a, fit_b, labels, alpha=alpha,
+                                  target_statistic=target_statistic)
 
 
 def _fit_label(fit: Fit) -> str:
@@ -980,13 +1027,15 @@ def reconcile(
                 f"effects: {e!r} unknown; accepted: {', '.join(cached.effects) or 'none'}"
             )
     data, ignored = _prepare(cached, measurements)
-    n_terms = int(data["kind"].isin(["chatter_peak", "modal_test"]).sum()
-                  + data["kind"].isin(["chatter_peak", "no_chatter"]).sum())
+    n_terms = _n_terms(data)
     if n_terms < 3:
         raise InvalidParameter(
             f"measurements: expected at least 3 usable observation terms, got {n_terms}"
         )
     folds = _folds(data, options.n_folds)
+    build = getattr(cached.model, "build", None)
+    if callable(build):  # an emulator: every grid the candidates need, in one parallel build
+        build(data, names)
     refine = getattr(cached.model, "refine", None)
     refinement = []
     for pass_no in range(options.max_refine_passes + 1):
@@ -1023,16 +1072,23 @@ def reconcile(
             cached, data, fa, fb, tuple(detail["ambiguous_between"]), options.alpha)
     elif verdict == "confounded":
         row, (fit, _) = outcome["row"], dec.outcome_fits
-        worst = max(row["effects"], key=lambda e: row["confounding"][e]["r2"] or 0.0)
+        worst = max(row["profile_intervals"], key=lambda e: row["confounding"][e][
+            "profile_relative_halfwidth"])
         conf = row["confounding"][worst]
-        lo, hi = profile_interval(cached, data, fit, worst)
+        lo, hi = row["profile_intervals"][worst]
         detail["confounded"] = {"effect": row["name"], "strength": fit.strengths[worst],
                                 "interval": [lo, hi], "with": conf["with"],
                                 "correlation": conf["correlation"], "r2": conf["r2"]}
         ends = [_fixed_fit(cached, data, fit, {worst: s}) for s in (lo, hi)]
+        # the runs must make the strength identifiable, not only tell the ends apart: the
+        # data put the profile's ends about 15.4 (2 x 1.96)^2 apart; a half-width of h
+        # times the estimate shrinks to LOOSE_HALFWIDTH with (h / LOOSE_HALFWIDTH)^2 times
+        # the information, so the added runs must bring that much more
+        h = (hi - lo) / (2 * fit.strengths[worst]) if fit.strengths[worst] > 0 else 4.0
+        target = ((h / LOOSE_HALFWIDTH) ** 2 - 1.0) * (2 * 1.96) ** 2
         detail["separating_measurement"] = _separating(
             cached, data, ends[0], ends[1], (f"{worst} {lo:.3g}", f"{worst} {hi:.3g}"),
-            options.alpha)
+            options.alpha, target_statistic=target)
     elif verdict == "insufficient_data":
         row, (fit, _) = outcome["row"], dec.outcome_fits
         detail["insufficient"] = {
