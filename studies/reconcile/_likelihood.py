@@ -21,7 +21,10 @@ density is a mixture of the Gaussian and an outlier term uniform over a width ``
     p(obs) = (1 - eps) N(obs; f, sigma_eff) + eps / W
 
 ``eps`` = :data:`OUTLIER_FRACTION` (5 %), ``W`` = :data:`OUTLIER_WIDTH_HZ` (100 Hz, the
-chatter band) for peaks and the measured value for modal tests. Near the paired mode it is
+chatter band), for chatter peaks only: a modal test's pairing is stated (component and
+mode), not searched, so there is no mispairing to guard against, and its term stays Gaussian
+(a robust one let a fit drop three tight modal tests as outliers to move a stiffness
+factor; a modal test far off is a gap the goodness of fit reports). Near the paired mode it is
 the Gaussian; beyond about 4 sigma a residual costs at most ``-log(eps sigma sqrt(2 pi) / W)``
 (about 7 nats at sigma = 0.5 Hz) instead of growing without bound.
 
@@ -178,7 +181,7 @@ _MEMO: dict[int, tuple] = {}
 
 
 def _observations(data: pd.DataFrame) -> tuple[list, np.ndarray, np.ndarray, np.ndarray]:
-    """kind, value_hz, sigma_hz and the outlier width of a measurements table, memoised per
+    """kind, value_hz, sigma_hz and the outlier width (infinite: none) of a table, memoised per
     table object (a fit reads the same table hundreds of times; tables are not modified in
     place)."""
     hit = _MEMO.get(id(data))
@@ -186,8 +189,9 @@ def _observations(data: pd.DataFrame) -> tuple[list, np.ndarray, np.ndarray, np.
         return hit[2]
     kind = data["kind"].tolist()
     value = data["value_hz"].to_numpy(dtype=float)
-    width = np.where(np.array([k == "modal_test" for k in kind], dtype=bool),
-                     np.where(np.isfinite(value), value, OUTLIER_WIDTH_HZ), OUTLIER_WIDTH_HZ)
+    # modal tests: no outlier term (an infinite width: the Gaussian alone)
+    width = np.where(np.array([k == "modal_test" for k in kind], dtype=bool), np.inf,
+                     OUTLIER_WIDTH_HZ)
     arrays = (kind, value, data["sigma_hz"].to_numpy(dtype=float), width)
     if len(_MEMO) >= 256:
         _MEMO.pop(next(iter(_MEMO)))
