@@ -1213,15 +1213,10 @@ def fem_source_id() -> str:
 
 
 def joblib_map(n_jobs: int) -> Callable:
-    """``map(func, items)`` on ``n_jobs`` loky worker processes (one BLAS thread each),
-    yielding results as they finish (so progress can be shown); the workers persist between
-    calls, and so do their in-process preload caches. Results come in order."""
+    """``map(func, items)`` on ``n_jobs`` loky worker processes (``doe.backends.loky_map``:
+    one BLAS thread each, gone within a second when this process is killed); the workers
+    persist between calls, and so do their in-process preload caches. Results come as they
+    finish, each tagged with its batch (the emulator does not rely on their order)."""
+    from doe.backends import loky_map
 
-    def mapper(func: Callable, items: list):
-        from joblib import Parallel, delayed, parallel_config
-
-        with parallel_config(backend="loky", inner_max_num_threads=1):
-            yield from Parallel(n_jobs=n_jobs, return_as="generator")(
-                delayed(func)(item) for item in items)
-
-    return mapper
+    return loky_map(n_jobs)

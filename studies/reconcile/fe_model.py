@@ -204,12 +204,16 @@ def resolve_model(
     jobs: int | None = None,
     tolerance_hz: float | None = None,
     progress: bool = False,
+    fe_map: Callable | None = None,
 ) -> ForwardModel:
     """A model from its CLI name.
 
     ``toy``: the analytic toy wiper. ``fem:emulator``: the FE emulator
     (:func:`studies.reconcile.emulator.fe_emulator`; grid sizes ``n_friction`` x
-    ``n_strength``, records cached in ``cache_dir``, ``jobs`` FE workers, default 2).
+    ``n_strength``, records cached in ``cache_dir``, ``jobs`` FE workers, default 2, or
+    ``fe_map``, a ``map(func, items)`` such as ``doe.backends.dask_map(client)``; the grid
+    refined where a chatter-band mode's estimated error exceeds ``tolerance_hz``; FE
+    progress on stderr with ``progress``).
     ``fem:evaluate``: direct FE (one FE run per operating point and prediction: the
     emulator's reference, too slow for a reconciliation, used by ``chatter synthesize``),
     at the emulator's settings and with its component modes. Any other ``module:function``:
@@ -217,7 +221,7 @@ def resolve_model(
     options are accepted with ``fem:emulator`` only.
     """
     options = {"n_friction": n_friction, "n_strength": n_strength, "cache_dir": cache_dir,
-               "jobs": jobs, "tolerance_hz": tolerance_hz}
+               "jobs": jobs, "tolerance_hz": tolerance_hz, "scheduler": fe_map}
     given = [k for k, v in options.items() if v is not None]
     if given and spec != "fem:emulator":
         raise InvalidParameter(
@@ -235,7 +239,8 @@ def resolve_model(
         extra = {} if tolerance_hz is None else {"tolerance_hz": tolerance_hz}
         return fe_emulator(n_friction=4 if n_friction is None else n_friction,
                            n_strength=3 if n_strength is None else n_strength,
-                           cache_dir=cache_dir, map=map if n_jobs == 1 else joblib_map(n_jobs),
+                           cache_dir=cache_dir, map=fe_map if fe_map is not None
+                           else map if n_jobs == 1 else joblib_map(n_jobs),
                            progress=progress, **extra)
     module, _, attr = spec.partition(":")
     if not module or not attr:
