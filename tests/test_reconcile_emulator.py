@@ -491,3 +491,54 @@ def test_the_interval_error_estimate_bounds_pchip_on_smooth_functions(name, n):
             assert est[k] == 0.0
             continue
         assert np.all(actual <= 4 * u * (1 - u) * est[k] + 1e-12)
+
+
+def curved_change_record(p):
+    """One mode whose effect change is curved in friction and in strength, so that one
+    refinement pass bisects the effect's friction and strength axes together."""
+    mu = p["friction_coefficient"]
+    s = p.get("effects", {}).get("stiff", 0.0)
+    f = 40.0 + 6.0 * math.sin(3.0 * mu) + 3.0 * s**2 * (1 + math.sin(3.0 * mu))
+    r = 4.0 * math.cos(2.0 * mu) - 3.0 + 2.0 * s * math.cos(2.0 * mu)
+    return {"instability_index": r, "mode_frequencies_hz": [f], "mode_real_parts": [r],
+            "unstable_frequencies_hz": [f] if r > 0 else [], "dominant_frequency_hz": None,
+            "least_stable_frequency_hz": f}
+
+
+def test_one_pass_refining_friction_and_strength_of_an_effect_runs_their_crossing():
+    """A new friction node and a new strength node of the same effect in one pass: the record
+    at their crossing is run too (it was missing: a KeyError on the reference data)."""
+    calls = []
+
+    def evaluate(p):
+        calls.append(p)
+        return curved_change_record(p)
+
+    em = FEEmulator(evaluate, effects={"stiff": EFFECTS["stiff"]}, n_friction=3,
+                    n_strength=3, tolerance_hz=1e-4, tolerance_per_s=1e-4,
+                    max_friction_nodes=9, max_strength_nodes=5)
+    row = {"glass": "wet", "speed_rad_s": 1.8, "arm_force_n": 10.0,
+           "friction_coefficient": np.nan, "kind": "operating"}
+    table = pd.DataFrame([row])
+
+    class Fit:
+        params = {"friction_wet": 0.4}
+        strengths = {"stiff": 0.3}
+
+    em.predict(table, Fit.params, Fit.strengths)
+    before = em.grid(row)["effects"]["stiff"]
+    n0 = len(calls)
+    made = em.refine(table, [Fit])
+    after = em.grid(row)["effects"]["stiff"]
+    new_mu = sorted(set(after["friction"]) - set(before["friction"]))
+    new_s = sorted(set(after["strength"]) - set(before["strength"]))
+    assert new_mu and new_s  # both axes of the effect in the same pass
+    keys = {(round(c["friction_coefficient"], 12), c.get("effects", {}).get("stiff", 0.0))
+            for c in calls}
+    assert all((round(m, 12), v) in keys for m in new_mu for v in new_s)
+    assert made == len(calls) - n0 == len(keys) - n0  # each record run once
+    want = curved_change_record({"friction_coefficient": new_mu[0],
+                                 "effects": {"stiff": new_s[0]}})
+    got = em.predict(table, {"friction_wet": new_mu[0]}, {"stiff": new_s[0]})
+    assert got["mode_frequencies_hz"].iloc[0][0] == pytest.approx(
+        want["mode_frequencies_hz"][0], abs=1e-12)

@@ -668,7 +668,12 @@ class FEEmulator:
     def _run(self, wanted: list[tuple[_Condition, tuple, dict]]) -> int:
         """Grid records for ``(condition, node, point)`` not yet known; returns FE runs."""
         before = self.n_fe_runs
-        missing = [w for w in wanted if w[1] not in w[0].records]
+        missing, seen = [], set()
+        for w in wanted:  # each record once (two refinements may ask for the same node)
+            key = (id(w[0]), w[1])
+            if w[1] not in w[0].records and key not in seen:
+                seen.add(key)
+                missing.append(w)
         for (cond, node, _), rec in zip(missing, self._fetch(missing, self.evaluator_id,
                                                                self.evaluate, "grid"),
                                         strict=True):
@@ -992,6 +997,16 @@ class FEEmulator:
             if kind == "s":
                 wanted += [(cond, _node(m, e, value), cond.point(m, e, value))
                            for m in cond.effect_mu[e]]
+        # a new friction node and a new strength node of one effect in the same pass: the
+        # lists above hold the other axis's old nodes only, so add their crossings
+        added: dict[tuple, tuple[_Condition, str, dict[str, list]]] = {}
+        for cond, kind, e, value in new_nodes:
+            if kind in ("mu", "s"):
+                added.setdefault((id(cond), e), (cond, e, {"mu": [], "s": []}))[2][kind].append(
+                    value)
+        for cond, e, axes in added.values():
+            wanted += [(cond, _node(m, e, v), cond.point(m, e, v))
+                       for m in axes["mu"] for v in axes["s"]]
         if not wanted:
             return 0
         n = self._run(wanted)
