@@ -245,6 +245,11 @@ def test_emulator_reconciles_data_from_the_direct_evaluator_and_names_the_effect
     result = reconcile(data, em, options=ReconcileOptions(seed=0))
     assert result["verdict"] == "named" and result["effect"] == "stiff"
     assert result["timings_s"]["n_fe_runs"] == em.stats()["n_fe_runs"] > 0
+    # the time split adds up, FE runs outside the predictions (build, refinement, direct)
+    # counted in "fe", not subtracted from the interpolation
+    t = result["timings_s"]
+    assert min(t["fe"], t["interpolation"], t["statistics"]) >= 0.0
+    assert t["fe"] + t["interpolation"] + t["statistics"] == pytest.approx(t["total"])
     # the final fit is confirmed by the direct evaluator, and gap_after is the direct one
     confirmation = result["confirmation"]
     assert confirmation["confirmed"] and result["gap_after"]["source"] == "direct"

@@ -214,10 +214,11 @@ class CachedModel:
     Predictions are keyed by the content of the conditions table and the exact parameter and
     strength values (defaults filled in, zero strengths dropped, so ``{}`` and
     ``{"x": 0.0}`` share an entry). ``n_calls``, ``n_hits`` and ``model_time_s`` (time spent
-    inside the wrapped model) feed the benchmark's time split. The cache keeps the most
-    recent ``maxsize`` entries. A returned prediction is the cached frame itself (a fit reads
-    thousands of them; copying each cost more than the toy model): callers must not modify
-    it.
+    inside the wrapped model; ``model_fe_time_s`` the part of it a model reporting
+    ``fe_time_s``, an emulator, spent in FE runs) feed the benchmark's time split. The cache
+    keeps the most recent ``maxsize`` entries. A returned prediction is the cached frame
+    itself (a fit reads thousands of them; copying each cost more than the toy model):
+    callers must not modify it.
     """
 
     def __init__(self, model: ForwardModel, maxsize: int = 20000) -> None:
@@ -236,6 +237,7 @@ class CachedModel:
         self.n_calls = 0
         self.n_hits = 0
         self.model_time_s = 0.0
+        self.model_fe_time_s = 0.0
 
     def predict(
         self,
@@ -257,9 +259,12 @@ class CachedModel:
             self.n_hits += 1
             self._cache.move_to_end(key)
             return hit  # shared: callers must not modify a prediction
+        fe_before = getattr(self.model, "fe_time_s", None)
         start = time.perf_counter()
         result = self.model.predict(conditions, full_params, strengths)
         self.model_time_s += time.perf_counter() - start
+        if fe_before is not None:  # FE runs a prediction made (grids built lazily)
+            self.model_fe_time_s += self.model.fe_time_s - fe_before
         missing = [c for c in PREDICTION_COLUMNS if c not in result.columns]
         if missing:
             raise InvalidParameter(
@@ -300,4 +305,5 @@ class CachedModel:
             "n_hits": self.n_hits,
             "n_evaluations": self.n_calls - self.n_hits,
             "model_time_s": self.model_time_s,
+            "model_fe_time_s": self.model_fe_time_s,
         }

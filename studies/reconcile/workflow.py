@@ -595,15 +595,19 @@ def _gof_p(t: Terms, n_free: int) -> float:
 
 
 def _timings(cached: CachedModel, total: float, stats_model: Mapping) -> dict:
-    """Total, inside the model, the rest (statistics); for an emulator also the FE runs it
-    made to build its grids (``fe``, part of ``model``) and their counts."""
+    """Total, inside the model's predictions, the rest (statistics); for an emulator also the
+    wall time of every FE run it made (``fe``: grid builds, refinement, direct runs, whether
+    inside a prediction or not), the rest of its prediction time (``interpolation``) and
+    the counts. ``fe + interpolation + statistics = total``."""
     out = {"total": total, "model": stats_model["model_time_s"],
            "statistics": total - stats_model["model_time_s"],
            "n_model_evaluations": stats_model["n_evaluations"]}
     inner = getattr(cached.model, "stats", None)
     if callable(inner):
         fe = inner()
-        out.update({"fe": fe["fe_time_s"], "interpolation": out["model"] - fe["fe_time_s"],
+        fe_inside = stats_model.get("model_fe_time_s", 0.0)
+        out["statistics"] = total - out["model"] - (fe["fe_time_s"] - fe_inside)
+        out.update({"fe": fe["fe_time_s"], "interpolation": out["model"] - fe_inside,
                     "fe_cpu": fe["fe_cpu_time_s"], "n_fe_runs": fe["n_fe_runs"],
                     "n_fe_cache_hits": fe["n_cache_hits"], "n_conditions": fe["n_conditions"]})
     return out
