@@ -199,6 +199,10 @@ def run_draw(spec: dict, args: dict) -> dict:
     return rec
 
 
+def _run_draw_item(item: tuple[dict, dict]) -> dict:
+    return run_draw(*item)
+
+
 def _plain(v):
     if hasattr(v, "item"):
         return v.item()
@@ -278,8 +282,6 @@ def main(argv=None) -> int:
     if os.environ.get("OPENBLAS_NUM_THREADS") != "1":
         print("note: set OPENBLAS_NUM_THREADS=1 for comparable numbers", file=sys.stderr)
 
-    from joblib import Parallel, delayed, parallel_config
-
     from studies.reconcile.emulator import fe_emulator, joblib_map
     from studies.reconcile.fe_model import fem_effect_specs
 
@@ -312,15 +314,15 @@ def main(argv=None) -> int:
             "grid_strength": args.grid_strength, "runs": args.runs}
     start = time.perf_counter()
     records = []
-    with parallel_config(backend="loky", inner_max_num_threads=1):
-        for k, rec in enumerate(Parallel(n_jobs=args.jobs, return_as="generator")(
-                delayed(run_draw)(s, opts) for s in specs)):
-            records.append(rec)
-            res = rec["result"]
-            follow = rec.get("follow_up", {}).get("result", {}).get("verdict")
-            print(f"[{k + 1}/{len(specs)}] {rec['spec']['name']}: {res['verdict']} "
-                  f"{res['effects'] or ''}{' -> ' + follow if follow else ''} "
-                  f"({rec['wall_s_total']:.0f} s)", file=sys.stderr, flush=True)
+    # the draws on the emulator's own worker pool (doe.backends.loky_map: a joblib Parallel
+    # would try to take over that reusable loky executor and fail)
+    for k, rec in enumerate(joblib_map(args.jobs)(_run_draw_item, [(s, opts) for s in specs])):
+        records.append(rec)
+        res = rec["result"]
+        follow = rec.get("follow_up", {}).get("result", {}).get("verdict")
+        print(f"[{k + 1}/{len(specs)}] {rec['spec']['name']}: {res['verdict']} "
+              f"{res['effects'] or ''}{' -> ' + follow if follow else ''} "
+              f"({rec['wall_s_total']:.0f} s)", file=sys.stderr, flush=True)
     draws_wall = time.perf_counter() - start
     out = {
         "machine": {"cpus": os.cpu_count(), "load_before": load_before,

@@ -88,8 +88,12 @@ def build_reconcile_page(source: Any, out_html: str | os.PathLike) -> Path:
 def _verdict(page: Page, report: Mapping[str, Any], verdict: str, effect: Any) -> None:
     s = page.section("Verdict", "verdict")
     text = {
-        "named": "The data support one missing effect",
+        "named": "The data support the missing effect(s)",
         "ambiguous": "Two or more effects explain the data equally well",
+        "confounded": ("An effect improves the fit, but its strength trades off against a "
+                       "calibration parameter: this campaign cannot tell them apart"),
+        "insufficient_data": ("An effect is significant, but the evidence rests on too few "
+                              "independent condition groups"),
         "unexplained": "Model and data disagree, and no candidate effect explains it",
         "none": "No significant disagreement between model and data",
     }.get(verdict, f"verdict {verdict!r}")
@@ -100,7 +104,10 @@ def _verdict(page: Page, report: Mapping[str, Any], verdict: str, effect: Any) -
         s.note(f"{text}: {effect}.")
     else:
         s.note(text + ".")
-    for key in ("message", "explanation", "separating_measurement", "ambiguous_between"):
+    if verdict == "named" and len(report.get("effects") or []) > 1:
+        s.note("effects named together: " + ", ".join(report["effects"]) + ".")
+    for key in ("message", "explanation", "confounded", "insufficient",
+                "separating_measurement", "ambiguous_between", "undetectable"):
         if report.get(key):
             s.note(f"{key.replace('_', ' ')}: {report[key]}")
 

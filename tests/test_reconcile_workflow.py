@@ -295,6 +295,12 @@ def test_a_confounded_effect_names_the_parameter_and_the_measurement_that_separa
     assert conf["r2"] >= 0.9
     sep = result["separating_measurement"]
     assert sep["expected_discrimination"] > 0 and sep["runs_for_decision"] >= 1
+    # the people's report says it too: the verdict, the parameter, the measurement
+    from studies.reconcile import render_markdown
+
+    headline = render_markdown(result).splitlines()[2]
+    assert headline.startswith("Verdict: confounded") and "stiffness_factor" in headline
+    assert "expected discrimination" in headline
     assert sep["expected_discrimination"] >= max(
         r["expected_discrimination"] for r in sep["ranking"])
     cond = sep["conditions"]

@@ -55,8 +55,27 @@ def _fmt(v, digits: int = 3) -> str:
     return str(v)
 
 
+def _measurement(sep: dict | None) -> str:
+    """One line: where to measure next, why (expected discrimination) and what each
+    hypothesis predicts there."""
+    if not sep or not sep.get("conditions"):
+        return "no candidate measurement separates them"
+    cond = ", ".join(f"{k}={_fmt(v)}" for k, v in sep["conditions"].items()
+                     if k not in ("neck_width_mm", "neck_height_mm", "shoulder_edge_mm"))
+    kind = "a modal test" if sep.get("kind") == "modal_test" else "a rig run"
+    new = ", a new condition" if sep.get("new_condition") else ""
+    pred = "; ".join(
+        f"{label}: {_fmt(p.get('frequency_hz'))} Hz, growth {_fmt(p.get('instability_per_s'))} 1/s"
+        for label, p in (sep.get("prediction") or {}).items())
+    runs = sep.get("runs_for_decision")
+    return (f"{kind} at {cond}{new} (expected discrimination "
+            f"{_fmt(sep.get('expected_discrimination'))} per run, "
+            f"{_fmt(runs)} run(s) to decide; predicted {pred})")
+
+
 def _headline(result: dict) -> str:
     verdict = result["verdict"]
+    sep = result.get("separating_measurement")
     if verdict == "named":
         parts = []
         for name in result["effects"]:
@@ -64,21 +83,42 @@ def _headline(result: dict) -> str:
             lo, hi = s["interval"]
             parts.append(f"**{name}** (strength {_fmt(s['value'])}, 95 % interval "
                          f"{_fmt(lo)}-{_fmt(hi)} {s['unit']})")
-        return "Verdict: named " + " then ".join(parts) + "."
+        return "Verdict: named " + " and ".join(parts) + "."
     if verdict == "ambiguous":
         a, b = result["ambiguous_between"]
-        sep = result.get("separating_measurement") or {}
-        cond = ", ".join(f"{k}={_fmt(v)}" for k, v in (sep.get("conditions") or {}).items())
         return (f"Verdict: ambiguous between **{a}** and **{b}**; the measurement that "
-                f"separates them best: {cond} (predicted "
-                + ", ".join(f"{k} {_fmt(v)} Hz" for k, v in (sep.get("frequency_hz") or
-                                                              {}).items()) + ").")
+                f"separates them best: {_measurement(sep)}.")
+    if verdict == "confounded":
+        c = result["confounded"]
+        lo, hi = c["interval"]
+        return (f"Verdict: confounded: **{c['effect']}** improves the fit, but its strength "
+                f"trades off against **{c['with']}** (correlation {_fmt(c['correlation'])}; "
+                f"strength {_fmt(c['strength'])}, profile interval {_fmt(lo)}-{_fmt(hi)}), "
+                f"so this campaign cannot tell them apart. The measurement that would: "
+                f"{_measurement(sep)}.")
+    if verdict == "insufficient_data":
+        c = result["insufficient"]
+        return (f"Verdict: insufficient data: **{c['effect']}** is significant, but "
+                f"{c['reason']}. The measurement that would decide: {_measurement(sep)}.")
     if verdict == "unexplained":
         partial = result.get("partial_effects") or []
         extra = f" (partly reduced by {', '.join(partial)})" if partial else ""
         return ("Verdict: unexplained: a significant gap remains that no candidate effect "
                 f"closes{extra}.")
     return "Verdict: no significant disagreement between model and measurements."
+
+
+def _undetectable(result: dict) -> list[str]:
+    rows = result.get("undetectable") or []
+    if not rows:
+        return []
+    lines = ["", "## What this campaign cannot detect", ""]
+    for u in rows:
+        line = f"* {u['effect']}: {u['reason']}"
+        if u.get("separating_measurement"):
+            line += f"; to expose it: {_measurement(u['separating_measurement'])}"
+        lines.append(line)
+    return lines
 
 
 def render_markdown(result: dict) -> str:
@@ -103,6 +143,21 @@ def render_markdown(result: dict) -> str:
             lines.append(f"| {c['name']} | {_fmt(c['statistic'])} | {_fmt(c['p_value'])} | "
                          f"{_fmt(c['p_holm'])} | {_fmt(c['strength'])} | "
                          f"{_fmt(c.get('heldout_rmse_hz'))} | {_fmt(c['passes'])} |")
+        if r.get("pairs"):
+            lines += ["", f"## Pairs, round {r['round']} (Holm over singles and pairs)", "",
+                      "| effects | LR statistic | p (Holm) | strengths | each adds to the "
+                      "other | passes |", "|---|---|---|---|---|---|"]
+            for c in r["pairs"][:5]:
+                strengths = ", ".join(f"{_fmt(v)}" for v in c["strengths"].values())
+                lines.append(f"| {c['name']} | {_fmt(c['statistic'])} | {_fmt(c['p_holm'])} | "
+                             f"{strengths} | {_fmt(c['supported'])} | {_fmt(c['passes'])} |")
+    lines += _undetectable(result)
+    if result.get("calibration_targets"):
+        lines += ["", f"{len(result['calibration_targets'])} rows are calibration targets of "
+                  "the model (fitted, not counted as agreement): " + ", ".join(
+                      f"{r['component'] or r['kind']}"
+                      + (f" mode {_fmt(r['mode'])}" if r.get("mode") else "")
+                      + f" {_fmt(r['value_hz'])} Hz" for r in result["calibration_targets"])]
     lines += ["", "## Where the base model disagrees (standardised residuals)", "",
               "| covariate | test | p (Holm) | significant |", "|---|---|---|---|"]
     for t in result["localisation_before"]:
@@ -115,8 +170,8 @@ def render_markdown(result: dict) -> str:
     t = result["timings_s"]
     lines += ["", f"Time: {_fmt(t['total'])} s total, {_fmt(t['model'])} s in the model "
               f"({t['n_model_evaluations']} evaluations), {_fmt(t['statistics'])} s statistics."]
-    if "fe" in t:  # an emulator: its FE runs are part of the model time
-        lines += [f"FE runs building the emulator: {t['n_fe_runs']} ({_fmt(t['fe'])} s wall), "
+    if "fe" in t:  # an emulator: FE runs (grids, refinement, direct)
+        lines += [f"FE runs of the emulator: {t['n_fe_runs']} ({_fmt(t['fe'])} s wall), "
                   f"{t['n_fe_cache_hits']} records from the cache, {t['n_conditions']} "
                   f"operating conditions; interpolation {_fmt(t['interpolation'])} s."]
     lines += [""]
