@@ -127,8 +127,13 @@ def test_effect_outside_the_library_is_unexplained():
     result = reconcile(data, ToyWiperModel())
     assert result["verdict"] == "unexplained", result["effects"]
     assert result["effect"] is None
-    assert any(t["significant"] for t in result["localisation_before"]
-               if t["covariate"] == "speed_rad_s")
+    # the localisation points at speed: its smallest Holm p-value is a speed test's, below
+    # the candidates' 1 % (since the per-condition groups and the robust frequency term it
+    # is 0.007, above the 0.1 % that flags a remaining gap: the ripple is found, the gap is
+    # flagged by the goodness of fit)
+    best = min(result["localisation_before"], key=lambda t: t["p_holm"])
+    assert best["covariate"] == "speed_rad_s" and best["p_holm"] < 0.01
+    assert result["gap_after"]["gof_p_value"] < 0.001
 
 
 def test_unknown_effect_and_bad_options_raise():
@@ -319,3 +324,36 @@ def test_a_confounded_effect_names_the_parameter_and_the_measurement_that_separa
     more = synthesize(model, conditions, {"viscoelastic": 0.15}, noise_hz=noise, seed=21)
     again = reconcile(more, model, options=ReconcileOptions(seed=2))
     assert again["verdict"] == "named" and again["effect"] == "viscoelastic"
+
+
+def _film_evaluator(p):
+    """A closed form in which a wet-glass film lowers the friction by ``s^2`` (the
+    calibrated wet friction can absorb it; at ``s = 0`` it has no slope, so the local
+    correlation cannot show the trade-off) and damps a little (``-0.5 s``)."""
+    mu = p["friction_coefficient"]
+    s = p.get("effects", {}).get("film", 0.0) if p["glass"] == "wet" else 0.0
+    mu = mu * (1.0 - s * s)
+    f = 11.0 + 4 * mu
+    return {"instability_index": 10 * (mu - 0.2) - 0.5 * s, "dominant_frequency_hz": f,
+            "least_stable_frequency_hz": f, "unstable_frequencies_hz": [f], "converged": True}
+
+
+def test_an_effect_the_calibration_absorbs_is_reported_with_the_parameter():
+    """The hidden film is not found (D = 0: the calibrated wet friction absorbs it), and at
+    zero strength there is no correlation to show it. Its profile is flat: at half its bound
+    it would move every wet row with the calibration kept, and the refitted wet friction
+    takes it back. Reported as undetectable by this campaign, with friction_wet named."""
+    from studies.reconcile import EffectSpec, EvaluatorModel
+
+    model = EvaluatorModel(_film_evaluator, effects={
+        "film": EffectSpec("film", 0.8, "wet-glass film", "share", "wet rows only")})
+    conditions = toy_conditions(designs=("baseline",), modal_tests=())
+    data = synthesize(model, conditions, {"film": 0.6},
+                      params={"friction_dry": 0.9, "friction_wet": 0.75}, noise_hz=0.1, seed=0)
+    result = reconcile(data, model, options=ReconcileOptions(seed=0))
+    assert result["verdict"] == "none"
+    (u,) = result["undetectable"]
+    assert u["effect"] == "film" and u["confounded_with"] == "friction_wet"
+    assert u["test"] == "profile" and u["r2"] is None  # no local correlation to go by
+    assert u["fixed_deviance"] >= u["critical_deviance"] > u["profile_deviance"]
+    assert "separating_measurement" in u

@@ -31,9 +31,10 @@ Why each step is the way it is:
    ``confounded``, naming the parameter. Every such verdict names the measurement that
    would decide, chosen by the expected discrimination it computes
    (:mod:`studies.reconcile.discrimination`). Candidates that do not pass but are
-   confounded in the same sense (or move no observation at all) are listed as
-   ``undetectable`` by this campaign, whatever the verdict, with the measurement that would
-   expose the first of them.
+   confounded in that sense, or whose profile is flat (at half its bound the effect moves
+   the data, and refitting the calibration takes it back), or that move no observation at
+   all, are listed as ``undetectable`` by this campaign, whatever the verdict, with the
+   measurement that would expose the two most hidden of them when nothing is named.
    ``unexplained`` also when a gap remains (goodness of fit or localised structure).
 5. **Repeat** with the named effect added, until nothing more passes.
 
@@ -499,12 +500,20 @@ def _heldout(model: CachedModel, data: pd.DataFrame, effects: Sequence[str],
 
 def _candidate_starts(model: CachedModel, base: Fit, names: Sequence[str]
                       ) -> list[dict[str, float]]:
-    """Starts of a refit with ``names`` free: each at 0 and at 40 % of its bound (so the
-    nested fit can only improve on ``base``)."""
+    """Starts of a refit with ``names`` free: from ``base``, each at 0 and at 40 % of its
+    bound (so the nested fit can only improve on ``base``), and from the calibration's
+    defaults with each at 40 %: the base fit can sit in a local optimum that an effect
+    leaves (a water film silencing the wet runs: the base calibration lowers the friction
+    until every run is quiet, and a refit started there stays there; toy water film 0.25,
+    D = 1.3 from the base, 161 at the truth)."""
     levels = itertools.product((0.0, 0.4), repeat=len(names))
-    return [{**base.values, **{n: f * model.effects[n].max_strength
-                               for n, f in zip(names, combo, strict=True)}}
-            for combo in levels]
+    starts = [{**base.values, **{n: f * model.effects[n].max_strength
+                                 for n, f in zip(names, combo, strict=True)}}
+              for combo in levels]
+    defaults = {k: v[2] for k, v in model.calibration_parameters.items()}
+    starts.append({**base.values, **defaults,
+                   **{n: 0.4 * model.effects[n].max_strength for n in names}})
+    return starts
 
 
 def _bootstrap_p(model: CachedModel, data: pd.DataFrame, null: Fit, name: str,
@@ -930,24 +939,79 @@ def _fit_label(fit: Fit) -> str:
     return ", ".join(f"{e} {s:.3g}" for e, s in active.items()) or "base model"
 
 
+#: Undetectable candidates that get the measurement that would expose them (each costs a
+#: search over candidate measurements: direct FE runs for an emulator's new conditions).
+MAX_EXPOSED = 2
+
+#: Share of its bound at which a candidate's profile is probed for flatness (undetectable).
+PROBE_SHARE = 0.5
+
+
+def _probe(cached: CachedModel, data: pd.DataFrame, base: Fit, name: str
+           ) -> tuple[Fit, float, float]:
+    """The candidate at :data:`PROBE_SHARE` of its bound: the calibration refitted there (a
+    point of the profile), the deviance over the base fit with the calibration kept
+    (``fixed``) and refitted (``profile``)."""
+    s = PROBE_SHARE * cached.effects[name].max_strength
+    problem = _Problem(cached, data, (name,))
+    nll_kept = problem.terms_at(problem.to_x({**base.values, name: s})).nll()
+    ridge = _fixed_fit(cached, data, base, {name: s})
+    return ridge, 2.0 * max(nll_kept - base.nll, 0.0), 2.0 * max(ridge.nll - base.nll, 0.0)
+
+
+def _most_moved(cached: CachedModel, base: Fit, ridge: Fit) -> str:
+    """The calibration parameter that moved most (share of its range) to absorb an effect."""
+    def share(p: str) -> float:
+        low, high, _ = cached.calibration_parameters[p]
+        return abs(ridge.params[p] - base.params[p]) / (high - low)
+
+    return max(base.params, key=share)
+
+
 def _undetectable(cached: CachedModel, data: pd.DataFrame, dec: _Decision,
                   options: ReconcileOptions) -> list[dict]:
-    """Round-one candidates the campaign cannot tell from the calibration (confounded or not
-    seen at all), whatever the verdict: what this campaign could not have detected."""
+    """Round-one candidates the campaign cannot tell from the calibration, whatever the
+    verdict: what this campaign could not have detected. Each is probed at
+    :data:`PROBE_SHARE` of its bound, with the calibration kept and refitted: *no
+    observation responds* when even the kept calibration's deviance stays below the test's
+    critical value; a **flat profile** when the kept deviance reaches it but refitting the
+    calibration takes it back below (the calibration parameter that moved most is named:
+    the water film absorbed by the wet friction; the trade-off is not local, so the
+    correlation at a fit near zero strength can miss it); else *confounded* when its
+    strength's correlation with the calibration (Gauss-Newton, at its fit) is near 1 and
+    leaves it loose. Sorted by how visible the effect would be with the calibration kept
+    (the most hidden first); each entry carries its probe."""
     if not dec.rounds:
         return []
+    critical = float(stats.chi2.isf(2 * options.alpha, 1))
     out = []
     for c in dec.rounds[0]["candidates"]:
         if c["passes"]:
             continue
         conf = c["confounding"][c["name"]]
-        if conf.get("uninformed"):
-            out.append({"effect": c["name"], "reason": "no observation of this campaign "
-                        "responds to it"})
+        ridge, kept, profile = _probe(cached, data, dec.base, c["name"])
+        probe = {"probe_strength": ridge.strengths[c["name"]], "fixed_deviance": kept,
+                 "profile_deviance": profile, "critical_deviance": critical}
+        if kept < critical:
+            out.append({"effect": c["name"], "test": "probe",
+                        "reason": ("no observation of this campaign responds to it (at strength "
+                                   f"{ridge.strengths[c['name']]:.3g} the deviance is {kept:.3g} "
+                                   "with the calibration kept)"), **probe})
+        elif profile < critical:
+            moved = _most_moved(cached, dec.base, ridge)
+            out.append({"effect": c["name"], "confounded_with": moved, "test": "profile",
+                        "correlation": conf.get("correlation"), "r2": conf.get("r2"),
+                        "reason": (f"refitting {moved} absorbs it (a flat profile: at strength "
+                                   f"{ridge.strengths[c['name']]:.3g} the deviance is "
+                                   f"{kept:.3g} with the calibration kept, {profile:.3g} "
+                                   "refitted)"), **probe, "_ridge": ridge})
         elif _is_confounded(conf, options):
             out.append({"effect": c["name"], "confounded_with": conf["with"],
-                        "correlation": conf["correlation"], "r2": conf["r2"],
-                        "reason": f"its strength trades off against {conf['with']}"})
+                        "test": "information", "correlation": conf["correlation"],
+                        "r2": conf["r2"],
+                        "reason": f"its strength trades off against {conf['with']}",
+                        **probe, "_ridge": ridge})
+    out.sort(key=lambda u: -u["fixed_deviance"])
     return out
 
 
@@ -1124,15 +1188,15 @@ def reconcile(
                 detail["conflict"] = {"not_confirmed_by_direct_model": _label(accepted)}
 
     undetectable = _undetectable(cached, data, dec, options)
-    if undetectable and verdict in ("none", "unexplained") and not accepted:
-        first = next((u for u in undetectable if "confounded_with" in u), None)
-        if first is not None:
-            e = first["effect"]
-            ridge = _fixed_fit(cached, data, dec.base,
-                               {e: 0.5 * cached.effects[e].max_strength})
-            first["separating_measurement"] = _separating(
+    if verdict in ("none", "unexplained") and not accepted:
+        # the measurement that would expose the (at most two) most hidden of them
+        for u in [u for u in undetectable if "confounded_with" in u][:MAX_EXPOSED]:
+            ridge = u["_ridge"]
+            u["separating_measurement"] = _separating(
                 cached, data, ridge, dec.base, (_fit_label(ridge), "base model"),
                 options.alpha)
+    for u in undetectable:
+        u.pop("_ridge", None)
 
     named = verdict == "named"
     strength = None
