@@ -380,6 +380,18 @@ def test_the_error_estimate_is_zero_at_nodes_and_bounds_the_actual_error_between
                 0][0]
 
 
+def _refinement_case():
+    """One wet operating row, its table, and a fit (``params``, ``strengths``) off the grid."""
+    row = {"glass": "wet", "speed_rad_s": 1.8, "arm_force_n": 10.0,
+           "friction_coefficient": np.nan, "kind": "operating"}
+
+    class Fit:
+        params = {"friction_wet": 0.4}
+        strengths = {"stiff": 0.3}
+
+    return row, pd.DataFrame([row]), Fit
+
+
 def test_refinement_bisects_where_the_fit_is_and_shrinks_the_error_there():
     fe_calls = []
 
@@ -390,14 +402,7 @@ def test_refinement_bisects_where_the_fit_is_and_shrinks_the_error_there():
     em = FEEmulator(evaluate, effects={"stiff": EFFECTS["stiff"]}, n_friction=3,
                     n_strength=3, tolerance_hz=0.01, tolerance_per_s=0.02,
                     max_friction_nodes=9, max_strength_nodes=5)
-    row = {"glass": "wet", "speed_rad_s": 1.8, "arm_force_n": 10.0,
-           "friction_coefficient": np.nan, "kind": "operating"}
-    table = pd.DataFrame([row])
-
-    class Fit:
-        params = {"friction_wet": 0.4}
-        strengths = {"stiff": 0.3}
-
+    row, table, Fit = _refinement_case()
     em.predict(table, Fit.params, Fit.strengths)
     before = em.error_at(row, Fit.params, Fit.strengths)
     grid_before = em.grid(row)
@@ -522,14 +527,7 @@ def test_one_pass_refining_friction_and_strength_of_an_effect_runs_their_crossin
     em = FEEmulator(evaluate, effects={"stiff": EFFECTS["stiff"]}, n_friction=3,
                     n_strength=3, tolerance_hz=1e-4, tolerance_per_s=1e-4,
                     max_friction_nodes=9, max_strength_nodes=5)
-    row = {"glass": "wet", "speed_rad_s": 1.8, "arm_force_n": 10.0,
-           "friction_coefficient": np.nan, "kind": "operating"}
-    table = pd.DataFrame([row])
-
-    class Fit:
-        params = {"friction_wet": 0.4}
-        strengths = {"stiff": 0.3}
-
+    row, table, Fit = _refinement_case()
     em.predict(table, Fit.params, Fit.strengths)
     before = em.grid(row)["effects"]["stiff"]
     n0 = len(calls)
