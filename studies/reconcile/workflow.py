@@ -951,12 +951,13 @@ def _probe(cached: CachedModel, data: pd.DataFrame, base: Fit, name: str
            ) -> tuple[Fit, float, float]:
     """The candidate at :data:`PROBE_SHARE` of its bound: the calibration refitted there (a
     point of the profile), the deviance over the base fit with the calibration kept
-    (``fixed``) and refitted (``profile``)."""
+    (``fixed``) and refitted (``profile``), as absolute values."""
     s = PROBE_SHARE * cached.effects[name].max_strength
     problem = _Problem(cached, data, (name,))
     nll_kept = problem.terms_at(problem.to_x({**base.values, name: s})).nll()
     ridge = _fixed_fit(cached, data, base, {name: s})
-    return ridge, 2.0 * max(nll_kept - base.nll, 0.0), 2.0 * max(ridge.nll - base.nll, 0.0)
+    # absolute changes: an effect that improves the fit there is seen too
+    return ridge, 2.0 * abs(nll_kept - base.nll), 2.0 * abs(ridge.nll - base.nll)
 
 
 def _most_moved(cached: CachedModel, base: Fit, ridge: Fit) -> str:
