@@ -460,8 +460,8 @@ def _report(folder: Path) -> dict:
 
 def kills_reconcile(root: Path, n_kills: int, rng: random.Random) -> list[dict]:
     (root / "mfe.csv").write_text(MEASURED_FE)
-    args = ["reconcile", "mfe.csv", "--model", "fem:emulator", "--grid-friction", 2,
-            "--grid-strength", 2, "--effects", "stribeck", "--jobs", 2]
+    args = ["reconcile", "mfe.csv", "--model", "fem:emulator", "--grid-friction", 3,
+            "--grid-strength", 3, "--effects", "stribeck", "--jobs", 2]
     t0 = time.perf_counter()
     must(chatter([*args, "--out", "rec-ref"], root), "reference reconcile")
     wall = time.perf_counter() - t0
