@@ -280,9 +280,17 @@ def test_a_failing_evaluation_names_the_point():
 def test_fe_emulator_against_direct_fe_off_grid(tmp_path):
     """Real FE (coarse, 12 runs, a few minutes): the emulator at a grid node is the FE record;
     at an off-grid friction and strength it is compared with direct FE in the chatter band
-    (the errors are printed; docs/reconcile.md quotes them)."""
+    (the errors are printed; docs/reconcile.md quotes them): the mode frequencies within
+    3 Hz; the instability index within the emulator's own error estimate, and within 5 1/s
+    where the direct record is a steady sliding state (trusted: where it is not, there is no
+    steady-sliding truth to be close to, and the grid's untrusted nodes are left out)."""
     from fem import evaluate
-    from studies.reconcile.emulator import FE_CHATTER_BAND_HZ, FE_FIXED, band_summary
+    from studies.reconcile.emulator import (
+        FE_CHATTER_BAND_HZ,
+        FE_FIXED,
+        band_summary,
+        untrusted_reason,
+    )
     from studies.reconcile.fe_model import fem_effect_specs
 
     specs = fem_effect_specs()
@@ -306,10 +314,20 @@ def test_fe_emulator_against_direct_fe_off_grid(tmp_path):
         f_em = np.array(got["mode_frequencies_hz"].iloc[0])
         errs = [float(np.min(np.abs(f_em - f))) for f in f_true]
         err_rate = abs(got["instability_index"].iloc[0] - index)
+        est = got["instability_error_per_s"].iloc[0]
+        trusted = untrusted_reason(rec) is None
         print(f"emulator vs FE at mu={mu}, stribeck={s}: |df| per mode "
               f"{[round(e, 3) for e in errs]} Hz at {[round(f, 1) for f in f_true]} Hz, "
-              f"|d instability| {err_rate:.3f} 1/s (FE {index:.2f})")
-        assert max(errs) < 3.0 and err_rate < 5.0
+              f"|d instability| {err_rate:.3f} 1/s (FE {index:.2f}, emulator's own error "
+              f"{est:.1f} 1/s; direct record {'trusted' if trusted else untrusted_reason(rec)})")
+        assert max(errs) < 3.0
+        # the emulator's own error estimate covers its miss (a left-out node widens it)
+        assert err_rate <= est
+        if trusted:  # a steady sliding state: the emulator must be close to it
+            assert err_rate < 5.0
+    # the divergent grid nodes were left out, and their lone roots are carried nowhere
+    assert all("statically unstable" in n["reason"] or "not converged" in n["reason"]
+               for n in em.untrusted_nodes())
 
 
 # --------------------------------------------------------------------------------------------
@@ -545,3 +563,92 @@ def test_one_pass_refining_friction_and_strength_of_an_effect_runs_their_crossin
     got = em.predict(table, {"friction_wet": new_mu[0]}, {"stiff": new_s[0]})
     assert got["mode_frequencies_hz"].iloc[0][0] == pytest.approx(
         want["mode_frequencies_hz"][0], abs=1e-12)
+
+
+# --------------------------------------------------------------------------------------------
+# untrusted grid nodes and one-ended tracks
+
+
+def _line_record(mu, diverging=False, extra=()):
+    """One mode linear in friction (so interpolation across two nodes is exact); a diverging
+    record (steady sliding statically unstable) adds a lone 10 Hz root growing at 3000 1/s
+    and moves the regular mode's growth rate by +50 1/s."""
+    modes = [(30.0 + 10.0 * mu, -2.0 + 20.0 * mu + (50.0 if diverging else 0.0)), *extra]
+    if diverging:
+        modes.append((10.0, 3000.0))
+    modes.sort()
+    return {"instability_index": max(r for _, r in modes),
+            "mode_frequencies_hz": [f for f, _ in modes], "mode_real_parts": [r for _, r in modes],
+            "unstable_frequencies_hz": [], "dominant_frequency_hz": None,
+            "least_stable_frequency_hz": None, "converged": True,
+            "steady_sliding_stable": not diverging,
+            "max_real_root": 1.0e4 if diverging else -3.0e3}
+
+
+_DRY = pd.DataFrame({"glass": ["dry"], "speed_rad_s": [1.8], "arm_force_n": [10.0],
+                     "friction_coefficient": [np.nan], "kind": ["operating"]})
+
+
+def test_a_divergent_node_between_two_trusted_ones_is_not_interpolated_through():
+    em = FEEmulator(lambda p: _line_record(p["friction_coefficient"],
+                                           diverging=p["friction_coefficient"] == 0.5),
+                    calibration_parameters={"friction_dry": (0.0, 1.0, 0.5)}, n_friction=3)
+    for mu in (0.3, 0.5):  # beside the divergent node and on it
+        p = em.predict(_DRY, {"friction_dry": mu}, {})
+        assert p["mode_frequencies_hz"].iloc[0] == (pytest.approx(30.0 + 10.0 * mu),)
+        assert p["instability_index"].iloc[0] == pytest.approx(-2.0 + 20.0 * mu)
+        # the left-out node's record (+50 1/s) bounds the error across the wider interval
+        assert p["instability_error_per_s"].iloc[0] >= 1.5 * 50.0 * 4 * mu * (1 - mu) - 1e-9
+    (node,) = em.grid(_DRY.iloc[0].to_dict())["untrusted"]
+    assert node["friction"] == 0.5 and node["effect"] is None
+    assert "statically unstable" in node["reason"] and "1e+04" in node["reason"]
+    assert em.untrusted_nodes()[0]["glass"] == "dry"
+    assert em.stats()["n_untrusted_nodes"] == 1 and em.stats()["n_unbracketed_predictions"] == 0
+
+
+def test_a_query_no_trusted_node_brackets_has_an_infinite_error():
+    em = FEEmulator(lambda p: _line_record(p["friction_coefficient"],
+                                           diverging=p["friction_coefficient"] == 1.0),
+                    calibration_parameters={"friction_dry": (0.0, 1.0, 0.5)}, n_friction=3)
+    inside = em.predict(_DRY, {"friction_dry": 0.3}, {})
+    assert np.isfinite(inside["instability_error_per_s"].iloc[0])
+    beyond = em.predict(_DRY, {"friction_dry": 0.8}, {})  # between 0.5 and the divergent 1.0
+    assert beyond["instability_error_per_s"].iloc[0] == np.inf
+    assert beyond["mode_frequency_errors_hz"].iloc[0] == (np.inf,)
+    assert 10.0 not in beyond["mode_frequencies_hz"].iloc[0]
+    assert em.stats()["n_unbracketed_predictions"] == 1
+
+
+def test_an_untrusted_effect_node_is_interpolated_across_along_friction():
+    def evaluate(p):
+        mu, s = p["friction_coefficient"], p.get("effects", {}).get("stiff", 0.0)
+        rec = _line_record(mu + 0.2 * s, diverging=(mu == 0.5 and s == 1.0))
+        return rec
+
+    em = FEEmulator(evaluate, effects={"stiff": EFFECTS["stiff"]},
+                    calibration_parameters={"friction_dry": (0.0, 1.0, 0.5)}, n_friction=3,
+                    n_strength=3)
+    p = em.predict(_DRY, {"friction_dry": 0.5}, {"stiff": 0.8})
+    assert max(p["mode_real_parts"].iloc[0]) < 100.0  # the lone 3000 1/s root is not carried
+    assert p["mode_frequencies_hz"].iloc[0] == (pytest.approx(30.0 + 10.0 * (0.5 + 0.16),
+                                                              abs=0.05),)
+    (node,) = em.grid(_DRY.iloc[0].to_dict())["untrusted"]
+    assert (node["friction"], node["effect"], node["strength"]) == (0.5, "stiff", 1.0)
+
+
+def test_a_track_seen_at_one_end_only_carries_its_own_real_part_and_offset_as_error():
+    def evaluate(p):
+        mu = p["friction_coefficient"]
+        return _line_record(mu, extra=[(25.0, 40.0)] if mu <= 0.9 else [])
+
+    em = FEEmulator(evaluate, calibration_parameters={"friction_dry": (0.0, 1.0, 0.5)},
+                    n_friction=6)
+    p = em.predict(_DRY, {"friction_dry": 0.85}, {})  # nodes 0.8 (has it) and 1.0 (not)
+    f = np.array(p["mode_frequencies_hz"].iloc[0])
+    i = int(np.argmin(np.abs(f - 25.0)))
+    assert f[i] == 25.0 and p["mode_real_parts"].iloc[0][i] == 40.0
+    assert p["mode_real_part_errors_per_s"].iloc[0][i] == pytest.approx(40.0)  # its own size
+    # its offset to the nearest mode at the other end (30 + 10 = 40 Hz at mu = 1: 15 Hz),
+    # capped by the tracking gate max(5 Hz, 50 % of 25 Hz)
+    assert p["mode_frequency_errors_hz"].iloc[0][i] == pytest.approx(12.5)
+    assert p["instability_error_per_s"].iloc[0] == pytest.approx(40.0)

@@ -120,8 +120,10 @@ GRID_LIMITS = {"n_friction": (3, 9), "n_strength": (3, 7)}
 _SAME_RTOL = 1e-9
 #: Two modes are the same track only if the MAC of their signatures is at least this.
 MIN_TRACKING_MAC = 0.5
-#: Error of a track in an interval where it is missing at one end (frequency: the larger of
-#: this and 5 % of the frequency; real part).
+#: Floors of the error of a track in an interval where it is present at one end only
+#: (:func:`one_ended_errors`: frequency at least this or 5 % of the frequency, real part at
+#: least this); the error itself is the track's own real part and its offset to the nearest
+#: mode at the other end.
 MISSING_ERROR_HZ = 1.0
 MISSING_ERROR_PER_S = 5.0
 #: Safety factor on the leave-one-node-out estimate of an interval's error (on smooth test
@@ -235,17 +237,60 @@ def _match(prev: list[tuple[float, float, np.ndarray | None]],
     return out
 
 
+def untrusted_reason(record: Record) -> str | None:
+    """Why an FE record is not a steady sliding state to interpolate (None: it is).
+
+    The record's trust flags (``surrogate.study.TRUST_COLUMNS``: ``converged``,
+    ``steady_sliding_stable``; read by ``surrogate.study.trusted_rows``, the one rule the
+    sweeps' surrogates use; a flag the record lacks counts as true): a preload that did not
+    converge, or a steady sliding state that is statically unstable (a positive real root,
+    ``max_real_root``), linearises about a state the wiper never sits in, so the record's
+    complex roots are not the modes between its trusted neighbours.
+    """
+    from surrogate.study import TRUST_COLUMNS, trusted_rows
+
+    why = []
+    for col in TRUST_COLUMNS:
+        if col in record and not trusted_rows(pd.DataFrame([{col: record[col]}]), col)[0]:
+            if col == "converged":
+                why.append("preload not converged")
+            elif col == "steady_sliding_stable":
+                root = record.get("max_real_root")
+                why.append("steady sliding statically unstable" + (
+                    f" (max_real_root {float(root):.3g} 1/s)" if root is not None else ""))
+            else:
+                why.append(f"{col} false")
+    return "; ".join(why) or None
+
+
 class _Tracks:
     """Mode tracks over the nodes of one condition: node -> (frequency, real part) per track,
-    and each tracked mode's signature. Only modes up to ``limit_hz`` are tracked."""
+    and each tracked mode's signature. Only modes up to ``limit_hz`` are tracked. Untrusted
+    nodes (:func:`untrusted_reason`) are tracked too (for the record), with their reason in
+    ``untrusted``; the interpolants leave them out."""
 
     def __init__(self, limit_hz: float = math.inf) -> None:
         self.n = 0
         self.limit_hz = limit_hz
         self.values: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
         self.shapes: dict[tuple, dict[int, np.ndarray | None]] = {}
+        self.untrusted: dict[tuple, str] = {}
+
+    def trusted(self, node: tuple) -> bool:
+        return node in self.values and node not in self.untrusted
+
+    def prev(self, candidates: Iterable[tuple]) -> tuple | None:
+        """The node a new node is tracked from: the first trusted tracked candidate (so a
+        divergent node's roots never seed the tracks of its neighbours), else the first
+        tracked one, else None."""
+        candidates = [c for c in candidates if c in self.values]
+        trusted = [c for c in candidates if c not in self.untrusted]
+        return (trusted or candidates or [None])[0]
 
     def add(self, node: tuple, record: Record, prev: tuple | None) -> None:
+        why = untrusted_reason(record)
+        if why is not None:
+            self.untrusted[node] = why
         f, r = _modes(record)
         sig = _signatures(record, f.size)
         keep = np.flatnonzero(f <= self.limit_hz)
@@ -366,9 +411,9 @@ def loo_errors(x: np.ndarray, Y: np.ndarray) -> np.ndarray:
 def interval_errors(x: np.ndarray, Y: np.ndarray) -> np.ndarray:
     """Estimated interpolation error of each interval ``(n - 1, ...)`` (module docstring):
     :data:`LOO_SAFETY` times the largest leave-one-node-out error of its end nodes and their
-    neighbours; NaN where a
-    value of the interval's ends is missing (or no node has an estimate: fewer than three
-    nodes)."""
+    neighbours; where no node has an estimate (two nodes: no interior node to leave out, as
+    when untrusted nodes were left out) the interval's own change ``|Y[k+1] - Y[k]|``; NaN
+    where a value of the interval's ends is missing (:func:`one_ended_errors`)."""
     x = np.asarray(x, float)
     Y = np.asarray(Y, float)
     n = x.size
@@ -380,7 +425,40 @@ def interval_errors(x: np.ndarray, Y: np.ndarray) -> np.ndarray:
         est = np.where(seen.any(axis=0), np.max(np.where(seen, window, -np.inf), axis=0),
                        np.nan)
         ends_ok = np.isfinite(Y[k]) & np.isfinite(Y[k + 1])
-        out[k] = np.where(ends_ok, LOO_SAFETY * est, np.nan)
+        est = np.where(np.isfinite(est), LOO_SAFETY * est, np.abs(Y[k + 1] - Y[k]))
+        out[k] = np.where(ends_ok, est, np.nan)
+    return out
+
+
+def one_ended_errors(x: np.ndarray, modes: np.ndarray) -> np.ndarray:
+    """The error of a track in each interval where it is present at one end only.
+
+    ``modes``: (n, ..., T, 2) absolute frequency and real part of every track at the nodes.
+    Such a track is carried onto the half of the interval nearer the end that has it
+    (:class:`_Axis`), but whether it exists there is not known: it may vanish, or be the
+    mode the other end holds under another identity. So its real-part error is its own real
+    part (at least :data:`MISSING_ERROR_PER_S`), and its frequency error its offset to the
+    nearest mode at the other end (at most the tracking gate max(5 Hz, 50 %), the whole gate
+    when the other end has no mode within it; at least :data:`MISSING_ERROR_HZ` or 5 %).
+    Returns (n - 1, ..., T, 2), NaN where the track is present at both ends or at neither.
+    """
+    M = np.asarray(modes, float)
+    out = np.full((M.shape[0] - 1,) + M.shape[1:], np.nan)
+    for k in range(M.shape[0] - 1):
+        for a, b in ((k, k + 1), (k + 1, k)):
+            here, there = M[a], M[b]
+            one = np.isfinite(here[..., 0]) & ~np.isfinite(there[..., 0])
+            if not one.any():
+                continue
+            f, r = here[..., 0], here[..., 1]
+            gate = np.maximum(5.0, 0.5 * np.abs(f))
+            with np.errstate(invalid="ignore"):
+                dist = np.abs(f[..., :, None] - there[..., None, :, 0])
+            dist = np.where(np.isfinite(dist), dist, np.inf).min(axis=-1)
+            err_f = np.maximum(np.maximum(MISSING_ERROR_HZ, 0.05 * np.abs(f)),
+                               np.minimum(dist, gate))
+            err_r = np.maximum(MISSING_ERROR_PER_S, np.abs(r))
+            out[k] = np.where(one[..., None], np.stack([err_f, err_r], axis=-1), out[k])
     return out
 
 
@@ -428,66 +506,149 @@ def _same(a: Record, b: Record) -> bool:
                 and np.all(np.abs(ra - rb) <= _SAME_RTOL * scale))
 
 
+class _Line:
+    """Interpolation along one axis over the trusted nodes ``x`` of values ``Y`` (n, T, C):
+    C = 2 (frequency, real part) or C = 4 (an effect's change from the base, then the
+    absolute value), with the error of the value at a point (T, 2).
+
+    The error is zero at a node, :func:`_bump` times the interval's
+    :func:`interval_errors` inside (the change's where it has one, else the absolute
+    value's), :func:`one_ended_errors` for a track present at one end only; where no
+    trusted node brackets the point the nearest node's value is returned with an infinite
+    error and ``bracketed`` false: the emulator never extrapolates silently.
+
+    ``witness_x`` / ``witness_Y``: the left-out (untrusted) nodes of the line. They are not
+    interpolated through, but an interval that spans one is wider than the grid's and its
+    leave-one-node-out estimate knows nothing of what lies at the left-out node; the
+    interval's estimate is then at least :data:`LOO_SAFETY` times the distance of the
+    left-out record's values, for the tracks it shares with the trusted nodes, from the
+    interpolant across it (the roots of a divergent linearisation are not modes of steady
+    sliding, but where they continue a trusted track they are the only sign of its
+    curvature there; a root no trusted node has is no track and no witness).
+    """
+
+    def __init__(self, x: np.ndarray, Y: np.ndarray, witness_x=(), witness_Y=None) -> None:
+        self.x, self.Y = np.asarray(x, float), np.asarray(Y, float)
+        n = self.x.size
+        self.axis = _Axis(self.x, self.Y) if n else None
+        self.err = interval_errors(self.x, self.Y) if n >= 2 else None
+        self.one = one_ended_errors(self.x, self.Y[..., -2:]) if n >= 2 else None
+        for c, wy in zip(witness_x, () if witness_Y is None else witness_Y, strict=True):
+            if n < 2 or not self.x[0] < c < self.x[-1]:
+                continue
+            k, _ = _locate(self.x, c)
+            with np.errstate(invalid="ignore"):
+                gap = LOO_SAFETY * np.abs(np.asarray(wy, float) - self.axis(c))
+            seen = np.isfinite(gap) & np.isfinite(self.err[k])
+            self.err[k] = np.where(seen, np.maximum(self.err[k], gap), self.err[k])
+
+    def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray, bool] | None:
+        """(value, error, bracketed) at ``t``; None when the line has no node."""
+        x = self.x
+        if x.size == 0:
+            return None
+        hit = np.flatnonzero(x == t)
+        shape = self.Y.shape[1:-1] + (2,)
+        if hit.size:
+            return self.Y[hit[0]].copy(), np.zeros(shape), True
+        if x.size < 2 or not x[0] < t < x[-1]:
+            return self.Y[int(np.argmin(np.abs(x - t)))].copy(), np.full(shape, np.inf), False
+        k, u = _locate(x, t)
+        est = self.err[k]
+        if est.shape[-1] == 4:
+            est = np.where(np.isfinite(est[..., :2]), est[..., :2], est[..., 2:])
+        err = np.where(np.isfinite(self.one[k]), self.one[k], _bump(u) * est)
+        return self.axis(t), err, True
+
+
 class _Interpolants:
-    """The base and effect interpolants of one condition and their error estimates."""
+    """The base and effect interpolants of one condition and their error estimates, over
+    the condition's **trusted** nodes only (:func:`untrusted_reason`): an untrusted node is
+    interpolated across from its trusted neighbours, and its leave-one-node-out error is
+    then that of the wider spacing.
+
+    Base: one :class:`_Line` along friction (with no trusted base node at all, the nearest
+    untrusted record with an infinite error). An effect: its change from the base at each
+    of its nodes, ``record - base(mu)`` with the base interpolated at the node's friction
+    (so that base + change is the record there), one :class:`_Line` along friction per
+    strength node over the trusted nodes of that strength (strength 0: the base, change
+    zero); at a query, each strength whose trusted friction nodes bracket it gives a value
+    and its friction error, and a :class:`_Line` along those strengths (the
+    leave-one-node-out error along strength at the query's friction) gives the value at
+    the query's strength.
+    """
 
     def __init__(self, cond: _Condition, n_tracks: int) -> None:
         tr = cond.tracks
-        self.mu = np.array(cond.mu, float)
-        B = np.stack([tr.stack(_node(m))[:n_tracks] for m in cond.mu])  # (n0, T, 2)
-        self.base = _Axis(self.mu, B)
-        self.base_err = interval_errors(self.mu, B) if self.mu.size >= 2 else None
+
+        def stack(node: tuple) -> np.ndarray:
+            return tr.stack(node)[:n_tracks]
+
+        self.mu_all = np.array(cond.mu, float)
+        trusted = np.array([tr.trusted(_node(m)) for m in cond.mu], bool)
+        self.no_trusted_base = not trusted.any()
+        self.mu = self.mu_all if self.no_trusted_base else self.mu_all[trusted]
+        left_out = [] if self.no_trusted_base else list(self.mu_all[~trusted])
+        self.base = _Line(self.mu, np.stack([stack(_node(m)) for m in self.mu]), left_out,
+                          [stack(_node(m)) for m in left_out])
         self.effects = {}
         for e, s_nodes in cond.effect_s.items():
             mu_e = np.array(cond.effect_mu[e], float)
             s = np.array(s_nodes, float)
-            A = np.stack([np.stack([tr.stack(_node(m, e, v))[:n_tracks] for v in s])
-                          for m in mu_e])  # (n_mu, n_s, T, 2)
-            D = A - A[:, :1]
-            err_mu = interval_errors(mu_e, D) if mu_e.size >= 2 else None
-            err_s = np.stack([interval_errors(s, D[i]) for i in range(mu_e.size)])
-            # change and absolute value in one array (..., 4): one interpolation for both
-            self.effects[e] = (mu_e, s, _Axis(mu_e, np.concatenate([D, A], axis=-1)), None,
-                               err_mu, err_s)
+            base_e = np.stack([self.base(m)[0] for m in mu_e])  # (n_mu, T, 2)
+            lines = []
+            for j, v in enumerate(s):
+                if j == 0:
+                    keep, A = np.ones(mu_e.size, bool), base_e
+                else:
+                    keep = np.array([tr.trusted(_node(m, e, v)) for m in mu_e], bool)
+                    A = np.stack([stack(_node(m, e, v)) for m in mu_e])
+                Y = np.concatenate([A - base_e, A], axis=-1)  # change, absolute
+                lines.append(_Line(mu_e[keep], Y[keep], mu_e[~keep], Y[~keep]))
+            self.effects[e] = (mu_e, s, lines)
 
     def base_at(self, mu: float) -> tuple[np.ndarray, np.ndarray]:
-        """(T, 2) values and estimated errors of the base at ``mu``."""
-        value = self.base(mu)
-        err = np.zeros_like(value)
-        if self.base_err is not None and not np.any(self.mu == mu):
-            k, u = _locate(self.mu, mu)
-            err = _bump(u) * self.base_err[k]
+        """(T, 2) values and estimated errors of the base at ``mu`` (infinite where no
+        trusted node brackets it)."""
+        value, err, _ = self.base(mu)
+        if self.no_trusted_base:
+            err = np.full_like(err, np.inf)
         return value, err
 
     def change_at(self, effect: str, mu: float, s: float
-                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The effect's change from the base (T, 2), its error, and the absolute value (for
-        tracks the base lacks) at ``(mu, s)``."""
-        mu_e, s_nodes, axis, _, err_mu, err_s = self.effects[effect]
-        both = _Axis(s_nodes, axis(mu))(s)  # (T, 4): change, absolute
-        change, absolute = both[:, :2], both[:, 2:]
-        err = np.zeros_like(change)
-        on_mu = bool(np.any(mu_e == mu)) or mu_e.size < 2
-        on_s = bool(np.any(s_nodes == s))
-        if not on_mu:
-            k, u = _locate(mu_e, mu)
-            l, v = _locate(s_nodes, s)
-            e_mu = (1 - v) * err_mu[k, l] + v * err_mu[k, l + 1]
-            err = err + _bump(u) * e_mu
-            if not on_s:
-                e_s = (1 - u) * err_s[k, l] + u * err_s[k + 1, l]
-                err = err + _bump(v) * e_s
-        elif not on_s:
-            i = int(np.flatnonzero(mu_e == mu)[0]) if mu_e.size >= 2 else 0
-            l, v = _locate(s_nodes, s)
-            err = err + _bump(v) * err_s[i, l]
-        return change, err, absolute
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The effect's change from the base (T, 2), the absolute value (for tracks the base
+        lacks), and the errors along friction and along strength at ``(mu, s)``."""
+        _, s_nodes, lines = self.effects[effect]
+        xs, values, errs = [], [], []
+        for v, line in zip(s_nodes, lines, strict=True):
+            got = line(mu)
+            if got is not None and got[2]:
+                xs.append(v)
+                values.append(got[0])
+                errs.append(got[1])
+        if not xs:  # the friction is outside every trusted node: nothing to say
+            change = np.zeros((lines[0].Y.shape[1], 2))
+            return change, np.full_like(change, np.nan), np.full_like(change, np.inf), change
+        xs, V, E = np.array(xs), np.stack(values), np.stack(errs)
+        hit = np.flatnonzero(xs == s)
+        if hit.size:
+            i = hit[0]
+            return V[i, :, :2], V[i, :, 2:], E[i], np.zeros_like(E[i])
+        value, err_s, _ = _Line(xs, V)(s)
+        if xs.size >= 2 and xs[0] < s < xs[-1]:
+            l, v = _locate(xs, s)
+            err_mu = (1 - v) * E[l] + v * E[l + 1]
+        else:  # no trusted strength above s at this friction: err_s is infinite
+            err_mu = E[int(np.argmin(np.abs(xs - s)))]
+        return value[:, :2], value[:, 2:], err_mu, err_s
 
 
-def _missing_error(values: np.ndarray) -> np.ndarray:
-    """The error of a present track whose estimate is unknown (T, 2)."""
-    return np.stack([np.maximum(MISSING_ERROR_HZ, 0.05 * np.abs(values[:, 0])),
-                     np.full(values.shape[0], MISSING_ERROR_PER_S)], axis=-1)
+def _unknown_error(values: np.ndarray) -> np.ndarray:
+    """The error of a present track whose estimate is unknown (T, 2): the tracking gate
+    max(5 Hz, 50 %) in frequency, its own real part (at least :data:`MISSING_ERROR_PER_S`)."""
+    return np.stack([np.maximum(5.0, 0.5 * np.abs(values[:, 0])),
+                     np.maximum(MISSING_ERROR_PER_S, np.abs(values[:, 1]))], axis=-1)
 
 
 class FEEmulator:
@@ -581,6 +742,7 @@ class FEEmulator:
         self.n_refinement_runs = 0
         self.n_direct_runs = 0
         self.n_cache_hits = 0
+        self.n_unbracketed_predictions = 0  # band modes with an infinite error (docstring)
         self.fe_time_s = 0.0       # wall time of the FE batches
         self.fe_cpu_time_s = 0.0   # summed over workers
 
@@ -755,8 +917,9 @@ class FEEmulator:
         mid = len(mu) // 2
         order = [mid] + [i for k in range(1, len(mu)) for i in (mid - k, mid + k)
                          if 0 <= i < len(mu)]
-        for i in order:
-            prev = None if i == mid else _node(mu[i + 1] if i < mid else mu[i - 1])
+        for i in order:  # from the nearest node towards the middle (trusted ones first)
+            inward = range(i + 1, mid + 1) if i < mid else range(i - 1, mid - 1, -1)
+            prev = cond.tracks.prev(_node(mu[j]) for j in inward)
             cond.tracks.add(_node(mu[i]), cond.records[_node(mu[i])], prev)
         cond.version += 1
 
@@ -765,9 +928,11 @@ class FEEmulator:
         """Track the records of ``e`` at friction ``m`` and ``strengths`` (ascending), each
         from the nearest lower strength already tracked (the base at 0)."""
         for v in sorted(strengths):
-            lower = [s for s in cond.effect_s[e] if s < v
-                     and (_node(m, e, s) in cond.tracks.values)]
-            prev = _node(m, e, max(lower)) if lower else _node(m)
+            lower = sorted((s for s in cond.effect_s[e] if 0 < s < v), reverse=True)
+            # the nearest lower strength, the base here, then the base nearest in friction
+            # (trusted ones first: a divergent node never seeds its neighbours' tracks)
+            base = sorted(cond.mu, key=lambda x: abs(x - m))
+            prev = cond.tracks.prev([_node(m, e, s) for s in lower] + [_node(x) for x in base])
             cond.tracks.add(_node(m, e, v), cond.records[_node(m, e, v)], prev)
 
     def _interpolants(self, cond: _Condition) -> _Interpolants:
@@ -786,18 +951,23 @@ class FEEmulator:
         active = {e: s for e, s in strengths.items() if e not in cond.inactive}
         if len(active) <= 1:
             node = _node(mu, *next(iter(active.items()))) if active else _node(mu)
-            if node in cond.records:
+            if node in cond.records and cond.tracks.trusted(node):
                 return cond.records[node], None, None
         interp = self._interpolants(cond)
         base, err = interp.base_at(mu)
+        err = np.where(np.isfinite(base), err, 0.0)  # tracks the base lacks: no base error
         total = base.copy()
         for e, s in active.items():
-            change, e_err, absolute = interp.change_at(e, mu, s)
+            change, absolute, err_mu, err_s = interp.change_at(e, mu, s)
             # tracks the base lacks: the effect grid's own values
             total = np.where(np.isfinite(base), total + change, absolute)
-            err = err + e_err
-        unknown = np.isfinite(total) & ~np.isfinite(err)
-        err = np.where(unknown, _missing_error(total), np.nan_to_num(err))
+            err = err + err_mu + err_s
+        present = np.isfinite(total)
+        err = np.where(present & np.isnan(err), _unknown_error(total), err)
+        err = np.where(present, err, 0.0)
+        band = present[:, 0] & (total[:, 0] >= self.band_hz[0]) & (total[:, 0] <= self.band_hz[1])
+        if np.isinf(err[band]).any():
+            self.n_unbracketed_predictions += 1
         return None, total, err
 
     def predict(
@@ -934,26 +1104,19 @@ class FEEmulator:
             e = np.where(mask[:, None] & ~np.isfinite(err), np.inf, np.nan_to_num(err))
             return np.max(np.where(mask[:, None], e, 0.0), axis=0) if mask.any() else np.zeros(2)
 
-        if interp.base_err is not None and not np.any(interp.mu == mu):
-            k, u = _locate(interp.mu, mu)
-            out[("base",)] = (k, worst(_bump(u) * interp.base_err[k], band))
+        if interp.mu_all.size >= 2:  # intervals of the full grid: a bisection may be trusted
+            k, _ = _locate(interp.mu_all, mu)
+            out[("base",)] = (k, worst(interp.base_at(mu)[1], band))
         for e, s in strengths.items():
             if e in cond.inactive or s <= 0 or e not in interp.effects:
                 continue
-            mu_e, s_nodes, _, _, err_mu, err_s = interp.effects[e]
-            change, _, absolute = interp.change_at(e, mu, s)
+            mu_e, s_nodes, _ = interp.effects[e]
+            change, absolute, err_mu, err_s = interp.change_at(e, mu, s)
             value = np.where(np.isfinite(base), base + change, absolute)
             mask = np.isfinite(value[:, 0]) & (value[:, 0] <= self.band_hz[1])
-            l, v = _locate(s_nodes, s)
-            if mu_e.size >= 2 and not np.any(mu_e == mu):
-                k, u = _locate(mu_e, mu)
-                e_mu = (1 - v) * err_mu[k, l] + v * err_mu[k, l + 1]
-                out[("mu", e)] = (k, worst(_bump(u) * e_mu, mask))
-                i_s = k if u < 0.5 else k + 1
-            else:
-                i_s = int(np.flatnonzero(mu_e == mu)[0]) if mu_e.size >= 2 else 0
-            if not np.any(s_nodes == s):
-                out[("s", e)] = (l, worst(_bump(v) * err_s[i_s, l], mask))
+            if mu_e.size >= 2:
+                out[("mu", e)] = (_locate(mu_e, mu)[0], worst(err_mu, mask))
+            out[("s", e)] = (_locate(s_nodes, s)[0], worst(err_s, mask))
         return out
 
     def refine(self, data: pd.DataFrame, fits: Sequence) -> int:
@@ -1038,9 +1201,9 @@ class FEEmulator:
         return None if value in nodes else (kind, e, value)
 
     def _insert_base(self, cond: _Condition, m: float) -> None:
-        nearest = min(cond.mu, key=lambda x: abs(x - m))
+        prev = cond.tracks.prev(_node(x) for x in sorted(cond.mu, key=lambda x: abs(x - m)))
         cond.mu = sorted(cond.mu + [m])
-        cond.tracks.add(_node(m), cond.records[_node(m)], _node(nearest))
+        cond.tracks.add(_node(m), cond.records[_node(m)], prev)
 
     def grid(self, row: Mapping) -> dict:
         """The current nodes of a row's condition: base friction nodes, and per effect its
@@ -1048,7 +1211,25 @@ class FEEmulator:
         _, cond = self._condition_of(row)
         return {"friction": list(cond.mu), "inactive": sorted(cond.inactive),
                 "effects": {e: {"friction": list(cond.effect_mu[e]),
-                                "strength": list(cond.effect_s[e])} for e in cond.effect_s}}
+                                "strength": list(cond.effect_s[e])} for e in cond.effect_s},
+                "untrusted": self._untrusted(cond)}
+
+    @staticmethod
+    def _untrusted(cond: _Condition) -> list[dict]:
+        if cond.tracks is None:
+            return []
+        return [{"friction": mu, "effect": e, "strength": s, "reason": why}
+                for (mu, e, s), why in sorted(cond.tracks.untrusted.items(),
+                                              key=lambda t: (t[0][0], t[0][1] or "", t[0][2]))]
+
+    def untrusted_nodes(self) -> list[dict]:
+        """The grid nodes left out of the interpolation (:func:`untrusted_reason`), every
+        condition's: its operating point (glass, speed, arm force, geometry), friction,
+        effect and strength (None, 0 on the base column) and the reason."""
+        keys = ("glass", "speed_rad_s", "arm_force_n", "neck_width_mm", "neck_height_mm",
+                "shoulder_edge_mm")
+        return [{**{k: cond.base_point.get(k) for k in keys}, **node}
+                for cond in self._conditions.values() for node in self._untrusted(cond)]
 
     def stats(self) -> dict[str, float]:
         """FE runs made (grid, refinement, direct), records loaded from the cache, and the
@@ -1057,6 +1238,8 @@ class FEEmulator:
                 "n_refinement_runs": self.n_refinement_runs,
                 "n_direct_runs": self.n_direct_runs,
                 "n_cache_hits": self.n_cache_hits, "fe_time_s": self.fe_time_s,
+                "n_untrusted_nodes": len(self.untrusted_nodes()),
+                "n_unbracketed_predictions": self.n_unbracketed_predictions,
                 "fe_cpu_time_s": self.fe_cpu_time_s}
 
 
