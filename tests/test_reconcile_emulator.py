@@ -652,3 +652,27 @@ def test_a_track_seen_at_one_end_only_carries_its_own_real_part_and_offset_as_er
     # capped by the tracking gate max(5 Hz, 50 % of 25 Hz)
     assert p["mode_frequency_errors_hz"].iloc[0][i] == pytest.approx(12.5)
     assert p["instability_error_per_s"].iloc[0] == pytest.approx(40.0)
+
+
+def test_the_reconcile_report_lists_the_grid_records_left_out():
+    from studies.reconcile.report import render_markdown
+
+    def evaluate(p):
+        rec = fake_record(p)
+        if p["glass"] == "wet" and p.get("effects", {}).get("stiff") == 1.0:
+            rec.update(steady_sliding_stable=False, max_real_root=2.0e4)
+        return rec
+
+    conditions = pd.DataFrame(
+        [{"design": "baseline", "glass": g, "speed_rad_s": 1.8, "arm_force_n": 10.0,
+          "kind": "operating"} for g in ("dry", "wet")])
+    data = synthesize(EvaluatorModel(FakeFE(), effects=EFFECTS), conditions, {},
+                      params={"friction_dry": 1.1, "friction_wet": 0.7}, noise_hz=0.1, seed=1)
+    em = emulator(evaluate, n_friction=3, n_strength=3)
+    result = reconcile(data, em, options=ReconcileOptions(seed=0, confirm=False,
+                                                          max_refine_passes=0))
+    left_out = result["untrusted_nodes"]
+    assert left_out and all(n["glass"] == "wet" and n["effect"] == "stiff"
+                            and n["strength"] == 1.0 for n in left_out)
+    assert "statically unstable" in left_out[0]["reason"]
+    assert f"{len(left_out)} FE grid records left out" in render_markdown(result)

@@ -28,24 +28,38 @@ nodes, zero at strength 0) PCHIP along friction, then along strength, added to t
 interpolated at the same friction. At a grid node the FE record itself is returned (strength
 0 at a friction node is the FE record exactly), and strength -> 0 tends to the base
 continuously. In an interval where a track is present at one end only, it is present on the
-half nearer that end, with a large error (below). Two effects at once (pairs, and a second
-round after a first effect is named) add the two one-effect changes: an **approximation**,
-checked by the final confirmation against direct FE.
+half nearer that end, with an error of its own size (below). Two effects at once (pairs, and
+a second round after a first effect is named) add the two one-effect changes: an
+**approximation**, checked by the final confirmation against direct FE.
+
+**Untrusted records are no nodes.** A grid record whose preload did not converge or whose
+steady sliding state is statically unstable (:func:`untrusted_reason`, the trust flags
+``surrogate.study.trusted_rows`` reads) linearises about a state the wiper never sits in: its
+complex roots are not modes between its neighbours. It is left out of every interpolant (and
+not returned at its own node), each axis interpolates across it from the trusted nodes, and
+tracks continue from trusted nodes, so a root only a divergent node has is carried nowhere.
+:meth:`FEEmulator.untrusted_nodes` (and ``grid(row)["untrusted"]``) lists them with the
+reason. Where no trusted node brackets a query the nearest trusted value is returned with an
+infinite error (counted in ``stats()["n_unbracketed_predictions"]``): the likelihood then
+learns nothing from it instead of an extrapolation.
 
 **The emulator's own error.** Along each axis, the leave-one-node-out error of every
-interior node (the node's value against the interpolant of the others) estimates the error
-of the adjacent intervals: an interval's estimate is :data:`LOO_SAFETY` (1.5) times the
+interior trusted node (the node's value against the interpolant of the others) estimates the
+error of the adjacent intervals: an interval's estimate is :data:`LOO_SAFETY` (1.5) times the
 largest such error of its end nodes and their neighbours, times ``4 u (1 - u)`` at local
 coordinate ``u`` (zero at the nodes). On smooth test functions (sines, exponentials, square
 roots, tanh steps, 3-17 nodes) the actual PCHIP error reached at most 1.15 times the
 unscaled estimate, hence the factor; near a kink (a mode coupling's onset) it can be
-exceeded, which the final confirmation by direct FE guards against. The errors of the
-base along friction and of the effect's change along friction and along strength add up
-(an estimate for each tracked mode). A track missing at one end of an interval gets
-:data:`MISSING_ERROR_HZ` (or 5 % of its frequency) and :data:`MISSING_ERROR_PER_S`. The
-predictions carry the errors (``mode_frequency_errors_hz``, ``mode_real_part_errors_per_s``,
-``instability_error_per_s``) and the likelihood adds them to the measurement's
-uncertainty: a coarse grid widens the evidence instead of shifting it.
+exceeded, which the final confirmation by direct FE guards against. An interval with no
+estimate (two trusted nodes) uses its own change; one that spans a left-out node is at least
+:data:`LOO_SAFETY` times the distance of that record's shared tracks from the interpolant
+across it. The errors of the base along friction and of the effect's change along friction
+and along strength add up (an estimate for each tracked mode). A track present at one end of
+an interval only carries its own real part and its offset to the nearest mode at the other
+end (:func:`one_ended_errors`). The predictions carry the errors
+(``mode_frequency_errors_hz``, ``mode_real_part_errors_per_s``, ``instability_error_per_s``)
+and the likelihood adds them to the measurement's uncertainty: a coarse grid widens the
+evidence instead of shifting it.
 
 **Adaptive refinement, where the decision is made.** :meth:`FEEmulator.refine` takes the
 workflow's fitted points (base fit, every candidate's fit) and bisects the base interval,

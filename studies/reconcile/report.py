@@ -190,6 +190,17 @@ def render_markdown(result: dict) -> str:
         lines += [f"FE runs of the emulator: {t['n_fe_runs']} ({_fmt(t['fe'])} s wall), "
                   f"{t['n_fe_cache_hits']} records from the cache, {t['n_conditions']} "
                   f"operating conditions; interpolation {_fmt(t['interpolation'])} s."]
+    left_out = result.get("untrusted_nodes") or []
+    if left_out:
+        lines += [f"{len(left_out)} FE grid records left out of the emulator's interpolation "
+                  "(not a steady sliding state): " + "; ".join(
+                      f"{n['glass']} {_fmt(n['speed_rad_s'])} rad/s {_fmt(n['arm_force_n'])} N "
+                      f"friction {_fmt(n['friction'])}"
+                      + (f" {n['effect']} {_fmt(n['strength'])}" if n["effect"] else "")
+                      + f": {n['reason']}" for n in left_out)]
+    if t.get("n_unbracketed_predictions"):
+        lines += [f"{t['n_unbracketed_predictions']} emulator predictions had no trusted grid "
+                  "node around them (infinite model error: uninformative)."]
     lines += [""]
     return "\n".join(lines)
 

@@ -658,6 +658,13 @@ def _gof_p(t: Terms, n_free: int) -> float:
     return min(1.0, 2.0 * min(p_chi2, p_out))
 
 
+def _untrusted_nodes(cached: CachedModel) -> list[dict]:
+    """An emulator's grid records left out of its interpolation (not converged, or steady
+    sliding statically unstable), each with its operating point and reason; [] otherwise."""
+    listing = getattr(cached.model, "untrusted_nodes", None)
+    return listing() if callable(listing) else []
+
+
 def _timings(cached: CachedModel, total: float, stats_model: Mapping) -> dict:
     """Total, inside the model's predictions, the rest (statistics); for an emulator also the
     wall time of every FE run it made (``fe``: grid builds, refinement, direct runs, whether
@@ -673,7 +680,8 @@ def _timings(cached: CachedModel, total: float, stats_model: Mapping) -> dict:
         out["statistics"] = total - out["model"] - (fe["fe_time_s"] - fe_inside)
         out.update({"fe": fe["fe_time_s"], "interpolation": out["model"] - fe_inside,
                     "fe_cpu": fe["fe_cpu_time_s"], "n_fe_runs": fe["n_fe_runs"],
-                    "n_fe_cache_hits": fe["n_cache_hits"], "n_conditions": fe["n_conditions"]})
+                    "n_fe_cache_hits": fe["n_cache_hits"], "n_conditions": fe["n_conditions"],
+                    "n_unbracketed_predictions": fe.get("n_unbracketed_predictions", 0)})
     return out
 
 
@@ -1291,6 +1299,7 @@ def reconcile(
         "ignored_rows": ignored,
         "heldout_folds_uninformed": dec.fold_checks,
         "refinement": refinement,
+        "untrusted_nodes": _untrusted_nodes(cached),
         "timings_s": _timings(cached, total, stats_model),
         "options": {k: getattr(options, k) for k in options.__dataclass_fields__},
     }
