@@ -38,9 +38,17 @@ Observation:
 ``magnitude_m_s2``        optional peak magnitude (reported, not fitted).
 ``record_path``           ``record`` rows: a CSV with ``time_s`` and one to three
                           acceleration columns; converted to a ``chatter_peak`` by
-                          :func:`peak_from_record` (Welch spectrum, dominant peak, sigma = half
-                          a frequency bin) or to ``no_chatter`` when no peak stands out.
-``group``       optional held-out group label; default ``campaign/design/glass``.
+                          :func:`record_peak` (Welch spectrum, dominant peak, sigma from the
+                          record itself: the scatter of the peak over sub-records, at least
+                          the documented floor) or to ``no_chatter`` when no peak stands out.
+``calibration_target``    optional text: the model constant fitted to this value (empty:
+                none). Such a row is data, but its agreement is built in: the reconcile
+                report never counts it as agreement (docs/reconcile.md).
+``group``       optional held-out group label; default the operating condition
+                ``campaign/design/glass/speed/arm force`` (modal tests:
+                ``campaign/design/modal``): repeated runs at one condition share its
+                systematic error, so the condition, not the run, is the independent unit a
+                held-out check needs (docs/reconcile.md).
 
 The reference campaigns (``../shared/reference/chatter_measurements.csv`` and
 ``component_modes*.csv``) convert with :func:`convert_reference`.
@@ -57,7 +65,11 @@ import numpy as np
 import pandas as pd
 
 from chatter import InvalidParameter, StudyError
-from chatter.spectrum import peak_from_record  # re-exported: the one spectrum code (docstring)
+from chatter.spectrum import (  # peak_from_record re-exported: the one spectrum code
+    CHATTER_BAND_HZ,
+    MIN_PROMINENCE,
+    peak_from_record,
+)
 from fem.parameters import PRESETS
 
 __all__ = [
@@ -69,6 +81,7 @@ __all__ = [
     "default_sigma_hz",
     "peak_from_record",
     "read_measurements",
+    "record_peak",
     "validate_measurements",
 ]
 
@@ -92,6 +105,7 @@ SCHEMA_COLUMNS = CONDITION_COLUMNS + (
     "mode",
     "magnitude_m_s2",
     "group",
+    "calibration_target",
 )
 
 #: Geometry of the reference designs: ``fem.parameters.PRESETS`` (NBM5's edge size is the
@@ -164,7 +178,7 @@ def _check_operating(values: np.ndarray, column: str, row_numbers: np.ndarray) -
 def _text(frame: pd.DataFrame, column: str, default: str = "") -> pd.Series:
     if column not in frame.columns:
         return pd.Series([default] * len(frame), index=frame.index, dtype=object)
-    return frame[column].fillna(default).astype(str).str.strip()
+    return frame[column].astype(object).fillna(default).astype(str).str.strip()
 
 
 def validate_measurements(
@@ -246,7 +260,7 @@ def validate_measurements(
         axes = [c for c in rec.columns if c != "time_s"]
         if "time_s" not in rec.columns or not 1 <= len(axes) <= 3:
             raise _fail(int(rows[i]), "record_path", "columns time_s + 1-3 axes", list(rec.columns))
-        peak = peak_from_record(rec["time_s"].to_numpy(float), rec[axes].to_numpy(float))
+        peak = record_peak(rec["time_s"].to_numpy(float), rec[axes].to_numpy(float))
         if peak is None:
             out.loc[i, "kind"] = "no_chatter"
         else:
@@ -271,8 +285,11 @@ def validate_measurements(
     out["sigma_hz"] = sigma
     group = _text(frame, "group")
     default_group = out["campaign"] + "/" + out["design"].replace("", "baseline") + "/"
-    default_group = default_group + np.where(modal, "modal", out["glass"])
+    condition = (out["glass"] + "/" + out["speed_rad_s"].map("{:g}".format)
+                 + out["arm_force_n"].map(lambda f: "" if np.isnan(f) else f"/{f:g}"))
+    default_group = default_group + np.where(modal, "modal", condition)
     out["group"] = np.where(group == "", default_group, group)
+    out["calibration_target"] = _text(frame, "calibration_target")
     return out[list(SCHEMA_COLUMNS)]
 
 
@@ -333,10 +350,19 @@ def convert_reference(reference_dir: str | Path) -> pd.DataFrame:
 
     ``chatter_measurements.csv`` (campaigns A and B, baseline blade, arm force unknown),
     ``component_modes.csv`` (campaign A's modal tests; the ``measured_hz`` column) and
-    ``component_modes_first_campaign.csv`` (the earlier rig, campaign B) when present.
+    ``component_modes_first_campaign.csv`` (the earlier rig, campaign B) when present. Rows
+    the FE model's constants were fitted to carry ``calibration_target``
+    (``fem.validation.CHATTER_CALIBRATION`` and ``CALIBRATION_TARGETS``, campaign A).
     """
+    from fem.validation import CALIBRATION_TARGETS, CHATTER_CALIBRATION
+
     ref = Path(reference_dir)
-    parts = [read_measurements(ref / "chatter_measurements.csv")]
+    chatter = read_measurements(ref / "chatter_measurements.csv")
+    chatter["calibration_target"] = [
+        CHATTER_CALIBRATION.get((c, g, float(v)), "") if k == "chatter_peak" else ""
+        for c, g, v, k in zip(chatter["campaign"], chatter["glass"], chatter["speed_rad_s"],
+                              chatter["kind"], strict=True)]
+    parts = [chatter]
     for name, campaign in (
         ("component_modes.csv", "A"),
         ("component_modes_first_campaign.csv", "B"),
@@ -345,18 +371,77 @@ def convert_reference(reference_dir: str | Path) -> pd.DataFrame:
         if not file.exists():
             continue
         modes = pd.read_csv(file, comment="#")
-        parts.append(
-            validate_measurements(
-                pd.DataFrame(
-                    {
-                        "campaign": campaign,
-                        "design": "baseline",
-                        "kind": "modal_test",
-                        "component": modes["component"],
-                        "mode": modes["mode"],
-                        "value_hz": modes["measured_hz"],
-                    }
-                )
+        table = validate_measurements(
+            pd.DataFrame(
+                {
+                    "campaign": campaign,
+                    "design": "baseline",
+                    "kind": "modal_test",
+                    "component": modes["component"],
+                    "mode": modes["mode"],
+                    "value_hz": modes["measured_hz"],
+                }
             )
         )
+        if campaign == "A":
+            table["calibration_target"] = [
+                CALIBRATION_TARGETS.get((c, int(m)), "")
+                for c, m in zip(table["component"], table["mode"], strict=True)]
+        parts.append(table)
     return pd.concat(parts, ignore_index=True)
+
+
+#: A record is split into this many sub-records (each at least :data:`MIN_SUBRECORD_S`
+#: long) for the scatter of its peak.
+RECORD_SPLITS = 4
+MIN_SUBRECORD_S = 2.0
+
+
+def record_peak(time_s: np.ndarray, accel: np.ndarray,
+                band_hz: tuple[float, float] = CHATTER_BAND_HZ,
+                min_prominence: float = MIN_PROMINENCE) -> dict | None:
+    """The dominant chatter peak of a record, with its uncertainty from the record itself.
+
+    ``peak_hz`` and ``magnitude_m_s2`` are :func:`peak_from_record`'s on the whole record.
+    ``sigma_hz`` is the largest of
+
+    * the **scatter** of the peak over the record: the sample standard deviation of the
+      peaks of :data:`RECORD_SPLITS` consecutive sub-records (fewer when the record is
+      shorter than ``RECORD_SPLITS x MIN_SUBRECORD_S``; sub-records without a standing-out
+      peak are skipped; none when fewer than two remain). A peak that wanders over the
+      stroke, or jumps between two modes, shows here;
+    * the **resolution**: half a frequency bin of the whole record's spectrum;
+    * the **floor** ``max(0.5 Hz, 3 %)`` (:func:`default_sigma_hz`, the documented default of
+      a chatter peak): half a Welch bin (0.06 Hz for an 8 s record) is far tighter than the
+      spread of real chatter peaks between rig runs (the reference's wet peaks: 11.54 and
+      10.99 Hz, 5 %; 68 and 70 Hz, 3 %), which a single record cannot show.
+
+    ``sigma_source`` says which one it is; ``subrecord_peaks_hz`` lists the sub-records'
+    peaks. None when the whole record has no standing-out peak (a quiet run).
+    """
+    peak = peak_from_record(time_s, accel, band_hz, min_prominence)
+    if peak is None:
+        return None
+    t = np.asarray(time_s, dtype=float)
+    a = np.asarray(accel, dtype=float)
+    duration = float(t[-1] - t[0])
+    k = int(min(RECORD_SPLITS, duration // MIN_SUBRECORD_S))
+    subs = []
+    if k >= 2:
+        edges = np.linspace(0, t.size, k + 1).astype(int)
+        for lo, hi in zip(edges[:-1], edges[1:], strict=True):
+            try:
+                sub = peak_from_record(t[lo:hi], a[lo:hi], band_hz, min_prominence)
+            except InvalidParameter:  # a sub-record too short for the band
+                sub = None
+            if sub is not None:
+                subs.append(sub["peak_hz"])
+    scatter = float(np.std(subs, ddof=1)) if len(subs) >= 2 else math.nan
+    candidates = {"floor": default_sigma_hz("chatter_peak", peak["peak_hz"]),
+                  "resolution": peak["sigma_hz"]}
+    if math.isfinite(scatter):
+        candidates["scatter"] = scatter
+    source = max(candidates, key=candidates.get)
+    return {**peak, "sigma_hz": candidates[source], "sigma_source": source,
+            "resolution_hz": peak["sigma_hz"], "scatter_hz": scatter,
+            "subrecord_peaks_hz": subs}

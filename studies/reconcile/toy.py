@@ -326,6 +326,9 @@ class ToyWiperModel:
         "stiffness_factor": (0.7, 1.4, 1.0),
     }
 
+    #: the component modes a modal test can measure (for the separating-measurement search)
+    modal_test_candidates = tuple(COMPONENT_MODES_HZ)
+
     def __init__(
         self,
         effects: Sequence[ToyEffect] | None = None,
@@ -447,6 +450,7 @@ class ToyWiperModel:
             band = b_sorted[j]
             f_j = f_sorted[j, band].tolist()
             cols["mode_frequencies_hz"][i] = tuple(f_j)
+            cols["mode_real_parts"][i] = tuple(r_sorted[j, band].tolist())
             cols["unstable_frequencies_hz"][i] = tuple(
                 f for f, r in zip(f_j, r_sorted[j, band].tolist(), strict=True) if r > 0
             )
