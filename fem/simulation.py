@@ -403,7 +403,7 @@ def simulate(
     ``nonlinear_onset_s`` as in the full run; the settled figures (amplitude, limit cycle,
     stick and lift-off shares) None; ``stopped_at_onset`` says whether it happened.
     """
-    from fem.cea import complex_modes_reduced, projection_cutoff_hz
+    from fem.cea import ComplexModes, complex_modes_reduced, projection_cutoff_hz
     from fem.pipeline import (
         build_wiper,
         project_assembly,
@@ -436,13 +436,16 @@ def simulate(
     basis = projection_basis(model)
     timings["real_modes_s"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    projected = project_assembly(model.assembly, basis)
-    cm = complex_modes_reduced(*projected, basis, band_hz=op.band_hz, return_shapes=False)
-    # every oscillatory root of the same reduced model: the run integrates them all, and a
-    # root above the CEA's band (a squeal-band lip root, 0.5-1.3 kHz on some wide-neck
-    # designs) grows in the run as fast as its real part says
-    whole = complex_modes_reduced(*projected, basis, band_hz=(0.0, WHOLE_SPECTRUM_HZ),
-                                  return_shapes=False)
+    # every oscillatory root of the reduced model (the run integrates them all, and a root
+    # above the CEA's band, a squeal-band lip root of 0.5-1.3 kHz on some wide-neck designs,
+    # grows in it as fast as its real part says); the CEA's band is a selection of them
+    whole = complex_modes_reduced(*project_assembly(model.assembly, basis), basis,
+                                  band_hz=(0.0, WHOLE_SPECTRUM_HZ), return_shapes=False)
+    lo, hi = op.band_hz
+    f_all = np.asarray(whole.frequency_hz)
+    cm = ComplexModes(eigenvalues=np.asarray(whole.eigenvalues)[(f_all >= lo) & (f_all <= hi)],
+                      band_hz=(lo, hi), max_real_root=whole.max_real_root,
+                      n_zero_roots=whole.n_zero_roots)
     timings["cea_s"] = time.perf_counter() - t0
     if time_step_s is None:
         f_top = max((float(f) for f, r in zip(cm.frequency_hz, cm.real_part, strict=True)
