@@ -79,8 +79,7 @@ def compare_row(row: dict) -> dict:
     out["step_growth_hz"] = _float(row.get("cea_step_growth_hz"))
     out["relative_error_step_growth"] = (
         None if rate is None or step is None or step == 0 else (rate - step) / abs(step))
-    fsim = row.get("dominant_frequency_full_band_hz")
-    fsim = None if fsim is None or not math.isfinite(float(fsim)) else float(fsim)
+    fsim = _float(row.get("dominant_frequency_full_band_hz"))
     out["simulated_frequency_hz"] = fsim
     if fsim is None or not len(f) or not out["chatter"]:
         return out

@@ -522,20 +522,6 @@ class _JacobianSolver:
         n_p = self.n_p
         return np.concatenate([np.arange(b * n_p, (b + 1) * n_p) for b in blocks])
 
-    def _DF(self, D: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """``(D u)`` on the rows of ``self.blocks`` (``u``: a full-length vector or matrix)."""
-        n_p, nb = self.n_p, self.nb
-        U = u.reshape((nb, n_p) + u.shape[1:])
-        parts = []
-        for i in self.blocks:
-            acc = 0.0
-            for j in range(nb):
-                d = D[:, i, j]
-                if np.any(d):
-                    acc = acc + (d[:, None] * U[j] if U.ndim == 3 else d * U[j])
-            parts.append(np.zeros((n_p,) + u.shape[1:]) + acc)
-        return np.concatenate(parts)
-
     def _DF_times(self, D_sel: np.ndarray, w: np.ndarray) -> np.ndarray:
         """``D_F w`` for a full-length vector ``w``, with ``D_sel = D[:, blocks, :]``: per
         point a small block product (a sparse matrix's construction and per-product overhead
@@ -565,12 +551,12 @@ class _JacobianSolver:
     def solve(self, D: np.ndarray, r: np.ndarray) -> np.ndarray:
         """``J(D)^-1 r``."""
         self._select(tuple(range(self.nb)) if np.any(D[:, 0, :]) else tuple(range(1, self.nb)))
-        b = self._DF(D, r)
+        D_sel = np.ascontiguousarray(D[:, list(self.blocks), :])
+        b = self._DF_times(D_sel, r)
         if self.lu is None:
             self._factorise(D)
             return r + self.HW_F @ getrs(*self.lu, b)[0]
         lu, HW_F = self.lu, self.HW_F
-        D_sel = np.ascontiguousarray(D[:, list(self.blocks), :])
 
         def apply(u):  # C C_ref^-1 u, with C z = z - D_F (HW_F z) never formed
             z = getrs(*lu, u)[0]

@@ -122,12 +122,12 @@ LIMIT_CYCLE_TOLERANCE = 0.25
 #: about 25 dB below: an assumption for the proposals' "quiet", not a measured limit.
 QUIET_AMPLITUDE_M_S2 = 1.0
 
-#: Keys of the simulation accepted besides the FE model's (``fem.pipeline.ACCEPTED_KEYS``)
-#: by :func:`evaluate_simulated` (sweep tables): the run's settings.
 #: Upper frequency (Hz) of the whole-spectrum CEA of the reduced model (every root it has:
 #: its Ritz vectors reach about 1e5 Hz).
 WHOLE_SPECTRUM_HZ = 1e9
 
+#: Keys of the simulation accepted besides the FE model's (``fem.pipeline.ACCEPTED_KEYS``)
+#: by :func:`evaluate_simulated` (sweep tables): the run's settings.
 SIMULATION_KEYS = ("duration_s", "time_step_s", "perturbation_m_s", "simulation_seed",
                    "stop_at_onset")
 
@@ -284,43 +284,37 @@ def analyse_history(th: TimeHistory, *, band_high_hz: float,
     ratio = settled_energy / th.energy[0] if th.energy[0] > 0 else math.inf
     peak = _peak(t_acc, acc, CHATTER_BAND_HZ)
     peak_wide = _peak(t_acc, acc, (CHATTER_BAND_HZ[0], float(band_high_hz)))
+    linear = {
+        "dominant_frequency_hz": None if peak is None else peak["peak_hz"],
+        "peak_sigma_hz": None if peak is None else peak["sigma_hz"],
+        "dominant_frequency_full_band_hz": None if peak_wide is None else peak_wide["peak_hz"],
+        "growth_rate_1_s": rate,
+        "growth_fit_window_s": list(window),
+        "energy_ratio": float(ratio),
+    }
     if th.stopped_at_onset:  # a linear phase only: nothing has settled
-        return {
-            "chatter": bool(ratio >= CHATTER_ENERGY_RATIO), "limit_cycle": False,
-            "dominant_frequency_hz": None if peak is None else peak["peak_hz"],
-            "peak_sigma_hz": None if peak is None else peak["sigma_hz"],
-            "peak_magnitude_m_s2": None,
-            "dominant_frequency_full_band_hz": None if peak_wide is None
-            else peak_wide["peak_hz"],
-            "amplitude_m_s2": None, "amplitude_axes_m_s2": None, "amplitude_db": None,
-            "growth_rate_1_s": rate, "growth_fit_window_s": list(window),
-            "nonlinear_onset_s": float(th.time_s[-1]), "energy_ratio": float(ratio),
-            "stick_fraction": None, "separation_fraction": None,
-            "settled_window_s": None,
-        }
+        return {**linear, "chatter": bool(ratio >= CHATTER_ENERGY_RATIO), "limit_cycle": False,
+                "peak_magnitude_m_s2": None, "amplitude_m_s2": None,
+                "amplitude_axes_m_s2": None, "amplitude_db": None,
+                "nonlinear_onset_s": float(th.time_s[-1]), "stick_fraction": None,
+                "separation_fraction": None, "settled_window_s": None}
     stick = float(np.mean(th.stick_fraction[first + 1:]))
     separation = float(np.mean(th.separation_fraction[first + 1:]))
     limit_cycle = bool((stick > 0 or separation > 0) and max(rms) > 0
                        and abs(rms[1] - rms[0]) <= LIMIT_CYCLE_TOLERANCE * max(rms))
     return {
+        **linear,
         "chatter": bool(ratio >= CHATTER_ENERGY_RATIO or limit_cycle),
         "limit_cycle": limit_cycle,
-        "dominant_frequency_hz": None if peak is None else peak["peak_hz"],
-        "peak_sigma_hz": None if peak is None else peak["sigma_hz"],
         "peak_magnitude_m_s2": None if peak is None else peak["magnitude_m_s2"],
-        "dominant_frequency_full_band_hz": None if peak_wide is None else peak_wide["peak_hz"],
         "amplitude_m_s2": amplitude,
         "amplitude_axes_m_s2": axes,
         "amplitude_db": 20.0 * math.log10(max(amplitude, 1e-300) / QUIET_AMPLITUDE_M_S2),
-        "growth_rate_1_s": rate,
-        "growth_fit_window_s": list(window),
         "nonlinear_onset_s": None if onset >= n else float(th.time_s[onset]),
-        "energy_ratio": float(ratio),
         "stick_fraction": stick,
         "separation_fraction": separation,
         "settled_window_s": [float(th.time_s[first]), float(th.time_s[-1])],
     }
-
 
 # --------------------------------------------------------------------------------------------
 # the public calls
@@ -477,8 +471,7 @@ def simulate(
         "failure": th.failure,
         "stopped_at_onset": bool(th.stopped_at_onset),
         "cea_instability_index": cm.instability_index,
-        **_whole_spectrum(whole, op.band_hz[1], projection_cutoff_hz(op.band_high_hz),
-                          time_step_s),
+        **_whole_spectrum(whole, hi, projection_cutoff_hz(op.band_high_hz), time_step_s),
         "cea_chatter_index": cm.summary()["chatter_index"],
         "cea_dominant_frequency_hz": cm.dominant_frequency_hz,
         "cea_mode_frequencies_hz": [float(f) for f in cm.frequency_hz],
